@@ -1,0 +1,32 @@
+# Two commands for a newcomer: `make run` and `make test`. Both set up .venv first.
+PYTHON ?= python3
+VENV   ?= .venv
+PY      = $(VENV)/bin/python
+STAMP   = $(VENV)/.stamp-install
+
+.PHONY: setup run test bench clean
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --quiet --upgrade pip
+	$(PY) -m pip install --quiet ".[test]"
+	@# simpleaudio has no Linux wheel and needs the ALSA headers; the program works without it.
+	@$(PY) -m pip install --quiet "simpleaudio>=1.0.4" >/dev/null 2>&1 \
+	  && echo "audio: simpleaudio installed" \
+	  || echo "audio: simpleaudio not installed (needs libasound2-dev: sudo apt-get install libasound2-dev, then make setup); beeps fall back to wav/none"
+	touch $(STAMP)
+
+setup: $(STAMP)
+
+run: setup
+	$(PY) run_app.py
+
+# pytest exits 5 when it collects no test: not a failure of the code under test.
+test: setup
+	$(PY) -m pytest; rc=$$?; if [ $$rc -eq 5 ]; then rc=0; fi; exit $$rc
+
+bench: setup
+	$(PY) bench/bench_map.py
+
+clean:
+	rm -rf $(VENV) build *.egg-info .pytest_cache
