@@ -1,0 +1,331 @@
+"""Therapy tasks: a path through shoulder space and the reference discomfort map it crosses.
+
+A task file (JSON, DESIGN.md section 7) holds a start pose, waypoints in shoulder space, a
+cruise speed, optional operator limits and the Gaussian clouds of the reference map:
+
+    {"name": "A", "description": "...", "start_deg": [0, 0, 90],
+     "waypoints_deg": [[0, 0, 90], [0, 90, 90]],
+     "speed_deg_s": 3.0,
+     "clouds": [{"center_deg": [0, 45, 90], "intensity": 0.9}],
+     "rom_deg": {"min": [-90, -20, 0], "max": [90, 160, 144]}}
+
+The path runs from ``start_deg`` through the waypoints; each segment between two poses is a
+numbered phase (paper Fig. 6), traversed with a trapezoidal speed profile that starts and
+stops at rest (what a therapist does at each turning point, and what an impedance controller
+can follow without overshoot). ``description`` and ``rom_deg`` are optional.
+
+Everything here is pure: `load_task` reads one JSON file, the rest is numpy.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .discomfort_map import DiscomfortMap
+from .errors import BadInput
+from .session_file import sanitize_label
+from .shoulder import COORDINATES, RANGES_DEG
+
+#: Time to reach cruise speed from rest (and to stop from it) on every phase.
+RAMP_S = 1.0
+
+BUILTIN_TASKS = ("A", "B", "C", "free")
+
+_REQUIRED = ("name", "start_deg", "waypoints_deg", "speed_deg_s", "clouds")
+_OPTIONAL = ("description", "rom_deg")
+
+
+class TaskError(BadInput):
+    """A task definition that cannot be used; the message names the file and the field."""
+
+
+@dataclass(frozen=True)
+class Cloud:
+    """One Gaussian cloud of a reference map (paper eq. 3): centre [AR, PE, SE] and intensity."""
+
+    center_deg: tuple
+    intensity: float
+
+
+class Task:
+    """A loaded, validated task. Build it with `load_task` or `Task.from_dict`."""
+
+    def __init__(self, name, start_deg, waypoints_deg, speed_deg_s, clouds=(), description="",
+                 rom_deg=None, source="<task>"):
+        self.name = str(name)
+        self.description = str(description)
+        self.start_deg = np.asarray(start_deg, dtype=float)
+        self.speed_deg_s = float(speed_deg_s)
+        self.clouds = tuple(clouds)
+        self.rom_deg = rom_deg if rom_deg is not None else tuple(RANGES_DEG)
+        self.source = str(source)
+        poses = [self.start_deg] + [np.asarray(w, dtype=float) for w in waypoints_deg]
+        # A first waypoint equal to the start is the usual way to write the path: not a phase.
+        self.waypoints_deg = np.array([p for k, p in enumerate(poses)
+                                       if k == 0 or np.any(p != poses[k - 1])]).reshape(-1, 3)
+        self._plan()
+        self._reference = None
+
+    # -- construction -------------------------------------------------------------------
+    @classmethod
+    def from_dict(cls, data, source="<task>"):
+        """Validate a task definition (the parsed JSON) and build the task.
+
+        Raises TaskError naming ``source`` and the offending field.
+        """
+        def fail(field, problem):
+            raise TaskError(f"{source}: {field}: {problem}")
+
+        if not isinstance(data, dict):
+            fail("(top level)", "expected a JSON object")
+        for key in data:
+            if key not in _REQUIRED + _OPTIONAL:
+                fail(key, f"unknown key (allowed: {', '.join(_REQUIRED + _OPTIONAL)})")
+        for key in _REQUIRED:
+            if key not in data:
+                fail(key, "missing required key")
+
+        name = data["name"]
+        if not isinstance(name, str) or not name.strip():
+            fail("name", "expected a non-empty string")
+        try:
+            sanitize_label(name)
+        except ValueError:
+            fail("name", f"{name!r} has no ASCII letter or digit to name its files by")
+        description = data.get("description", "")
+        if not isinstance(description, str):
+            fail("description", "expected a string")
+
+        limits = RANGES_DEG
+        if "rom_deg" in data:
+            rom = data["rom_deg"]
+            if not isinstance(rom, dict) or set(rom) != {"min", "max"}:
+                fail("rom_deg", 'expected {"min": [AR, PE, SE], "max": [AR, PE, SE]}')
+            lo = _vector(rom["min"], "rom_deg.min", fail)
+            hi = _vector(rom["max"], "rom_deg.max", fail)
+            for j, c in enumerate(COORDINATES):
+                a_lo, a_hi = RANGES_DEG[j]
+                if not (a_lo <= lo[j] < hi[j] <= a_hi):
+                    fail(f"rom_deg.{c}", f"limits [{lo[j]:g}, {hi[j]:g}] must satisfy "
+                                         f"{a_lo:g} <= min < max <= {a_hi:g}")
+            limits = tuple(zip(lo, hi))
+
+        start = _state(data["start_deg"], "start_deg", limits, fail)
+        wps = data["waypoints_deg"]
+        if not isinstance(wps, list) or not wps:
+            fail("waypoints_deg", "expected a non-empty list of [AR, PE, SE]")
+        waypoints = [_state(w, f"waypoints_deg[{k}]", limits, fail) for k, w in enumerate(wps)]
+
+        speed = data["speed_deg_s"]
+        if not _is_number(speed):
+            fail("speed_deg_s", "expected a number")
+        if not (math.isfinite(speed) and speed > 0):
+            fail("speed_deg_s", f"must be positive and finite, got {speed!r}")
+
+        clouds_raw = data["clouds"]
+        if not isinstance(clouds_raw, list):
+            fail("clouds", "expected a list of {center_deg, intensity}")
+        clouds = []
+        for k, c in enumerate(clouds_raw):
+            field = f"clouds[{k}]"
+            if not isinstance(c, dict) or set(c) != {"center_deg", "intensity"}:
+                fail(field, 'expected {"center_deg": [AR, PE, SE], "intensity": x}')
+            center = _state(c["center_deg"], f"{field}.center_deg", RANGES_DEG, fail)
+            i = c["intensity"]
+            if not _is_number(i) or not (0 < i <= 1):
+                fail(f"{field}.intensity", f"expected a number in (0, 1], got {i!r}")
+            clouds.append(Cloud(tuple(center), float(i)))
+
+        return cls(name.strip(), start, waypoints, float(speed), clouds, description,
+                   limits if "rom_deg" in data else None, source)
+
+    # -- the path -----------------------------------------------------------------------
+    def _plan(self):
+        seg = np.diff(self.waypoints_deg, axis=0)
+        self._lengths = np.linalg.norm(seg, axis=1)
+        self._dirs = seg / np.maximum(self._lengths, 1e-12)[:, None]
+        v, ramp = self.speed_deg_s, RAMP_S
+        acc = v / ramp
+        # Trapezoid when the segment is long enough to reach cruise speed, else a triangle.
+        long_enough = self._lengths >= v * ramp
+        self._peak = np.where(long_enough, v, np.sqrt(self._lengths * acc))
+        self._acc_t = self._peak / acc
+        self._durations = np.where(long_enough, self._lengths / v + ramp, 2.0 * self._acc_t)
+        self._starts = np.concatenate([[0.0], np.cumsum(self._durations)])
+        self._acc = acc
+
+    @property
+    def n_phases(self):
+        return len(self._lengths)
+
+    @property
+    def duration_s(self):
+        """Time to run the whole path, s."""
+        return float(self._starts[-1])
+
+    @property
+    def label(self):
+        """The task's name as used in file names (`session_file.sanitize_label`)."""
+        return sanitize_label(self.name, "task name")
+
+    @property
+    def has_reference(self):
+        return bool(self.clouds)
+
+    def _locate(self, t):
+        t = np.asarray(t, dtype=float)
+        tc = np.clip(t, 0.0, self.duration_s)
+        k = np.clip(np.searchsorted(self._starts, tc, side="right") - 1, 0, max(self.n_phases - 1, 0))
+        return t, tc, k
+
+    def _progress(self, tau, k):
+        """Distance along phase k (deg) and its rate at local time tau."""
+        a, ta, T, vp = self._acc, self._acc_t[k], self._durations[k], self._peak[k]
+        tau = np.clip(tau, 0.0, T)
+        s_acc = 0.5 * a * tau ** 2
+        s_cru = 0.5 * a * ta ** 2 + vp * (tau - ta)
+        rem = T - tau
+        s_dec = self._lengths[k] - 0.5 * a * rem ** 2
+        s = np.where(tau < ta, s_acc, np.where(tau <= T - ta, s_cru, s_dec))
+        v = np.where(tau < ta, a * tau, np.where(tau <= T - ta, vp, a * rem))
+        return s, v
+
+    def alpha_ref(self, t):
+        """Reference shoulder state [AR, PE, SE] (deg) at time t (scalar or (N,)) -> (3,) | (N, 3).
+
+        Before 0 it is the start pose, after the end the last waypoint.
+        """
+        if self.n_phases == 0:
+            return np.broadcast_to(self.start_deg, np.shape(t) + (3,)).copy()
+        t, tc, k = self._locate(t)
+        s, _ = self._progress(tc - self._starts[k], k)
+        return self.waypoints_deg[k] + s[..., None] * self._dirs[k]
+
+    def alpha_ref_rate(self, t):
+        """Rate of the reference state (deg/s) at time t; zero outside [0, duration]."""
+        if self.n_phases == 0:
+            return np.zeros(np.shape(t) + (3,))
+        t, tc, k = self._locate(t)
+        _, v = self._progress(tc - self._starts[k], k)
+        v = np.where((t < 0) | (t > self.duration_s), 0.0, v)
+        return v[..., None] * self._dirs[k]
+
+    def phase(self, t):
+        """Number (1-based, as in paper Fig. 6) of the phase running at time t."""
+        _, _, k = self._locate(t)
+        return k + 1
+
+    def path(self, step_deg=1.0):
+        """The path as states spaced at most ``step_deg`` apart, waypoints included: what a
+        reachability check walks along."""
+        pts = [self.waypoints_deg[:1]]
+        for a, b, L in zip(self.waypoints_deg[:-1], self.waypoints_deg[1:], self._lengths):
+            n = max(1, int(math.ceil(L / step_deg)))
+            pts.append(a + np.linspace(0, 1, n + 1)[1:, None] * (b - a))
+        return np.concatenate(pts)
+
+    # -- the reference map --------------------------------------------------------------
+    def reference_map(self, resolution_deg=4.0, widths_deg=(60.0, 25.0, 25.0)):
+        """The task's reference discomfort map: its clouds drawn with paper eqs. 2-4.
+
+        Returns a `DiscomfortMap` (all zeros for a task without clouds, e.g. free mode).
+        """
+        m = DiscomfortMap(resolution_deg, widths_deg)
+        for c in self.clouds:
+            m.update(c.center_deg, c.intensity)
+        return m
+
+    def reference_intensity(self, alpha_deg, resolution_deg=4.0):
+        """i_ref(alpha): trilinear interpolation of the reference map grid at alpha (deg).
+
+        NaN for a task without a reference. Accepts (3,) or (N, 3).
+        """
+        if not self.has_reference:
+            return np.full(np.shape(alpha_deg)[:-1], np.nan)[()]
+        if self._reference is None or self._reference.resolution_deg != resolution_deg:
+            self._reference = self.reference_map(resolution_deg)
+        return trilinear(self._reference.values, self._reference.axes, alpha_deg)
+
+    def __repr__(self):
+        return (f"Task({self.name!r}, {self.n_phases} phases, {self.duration_s:.1f} s, "
+                f"{len(self.clouds)} clouds)")
+
+
+def trilinear(values, axes, points):
+    """Trilinear interpolation of a regular grid ``values[i, j, k]`` at ``points`` (..., 3).
+
+    Points outside the grid take the value at the nearest face (the grid spans the whole
+    anatomical range, so only estimates just past a limit get there).
+    """
+    pts = np.asarray(points, dtype=float)
+    flat = pts.reshape(-1, 3)
+    idx, frac = [], []
+    for j, ax in enumerate(axes):
+        step = ax[1] - ax[0]
+        u = np.clip((flat[:, j] - ax[0]) / step, 0.0, len(ax) - 1)
+        i0 = np.minimum(np.floor(u).astype(int), len(ax) - 2)
+        idx.append(i0)
+        frac.append(u - i0)
+    (i, j, k), (fx, fy, fz) = idx, frac
+    out = np.zeros(len(flat))
+    for di, wx in ((0, 1 - fx), (1, fx)):
+        for dj, wy in ((0, 1 - fy), (1, fy)):
+            for dk, wz in ((0, 1 - fz), (1, fz)):
+                out += wx * wy * wz * values[i + di, j + dj, k + dk]
+    return out.reshape(pts.shape[:-1])[()]
+
+
+def tasks_dir():
+    """The folder of the built-in task files (checkout or installed copy)."""
+    here = Path(__file__).resolve().parent
+    for base in (here.parent / "assets", here / "assets"):
+        if (base / "tasks").is_dir():
+            return base / "tasks"
+    raise FileNotFoundError("bullet_therapy: the assets/tasks folder is missing from this install")
+
+
+def load_task(name_or_path):
+    """Load a built-in task (``"A"``, ``"B"``, ``"C"``, ``"free"``) or a task JSON file.
+
+    Raises TaskError, naming the file and the field, for anything that is not a valid task.
+    """
+    key = str(name_or_path)
+    path = tasks_dir() / f"{key}.json" if key in BUILTIN_TASKS else Path(key)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as e:
+        raise TaskError(f"{path}: cannot read the task file ({e.strerror or e})") from None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise TaskError(f"{path}: (JSON): line {e.lineno} column {e.colno}: {e.msg}") from None
+    return Task.from_dict(data, source=str(path))
+
+
+def _is_number(x):
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _vector(value, field, fail):
+    if not isinstance(value, list) or len(value) != 3 or not all(_is_number(v) for v in value):
+        fail(field, f"expected a list of three numbers [AR, PE, SE], got {json.dumps(value)[:60]}")
+    if not all(math.isfinite(v) for v in value):
+        fail(field, "values must be finite")
+    return [float(v) for v in value]
+
+
+def _state(value, field, limits, fail):
+    v = _vector(value, field, fail)
+    for j, c in enumerate(COORDINATES):
+        lo, hi = limits[j]
+        if not (lo <= v[j] <= hi):
+            fail(field, f"{c} = {v[j]:g} deg is outside [{lo:g}, {hi:g}]")
+    return v
+
+
+__all__ = ["Task", "Cloud", "TaskError", "load_task", "trilinear", "tasks_dir", "RAMP_S"]
