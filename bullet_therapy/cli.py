@@ -1,0 +1,217 @@
+"""The command line (DESIGN.md section 7): ``bullet-therapy`` = ``python run_app.py``.
+
+Exit statuses: 0 done, 2 bad usage or bad input (one line on stderr, no traceback),
+3 a headless trial ended by a protective stop (data saved), 1 internal error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import traceback
+
+from .errors import BadInput
+
+EXIT_OK, EXIT_INTERNAL, EXIT_USAGE, EXIT_PROTECTIVE_STOP = 0, 1, 2, 3
+
+SUBCOMMANDS = ("gui", "trial", "study", "analyze", "replay", "recover", "calibrate", "export")
+
+
+class UsageError(BadInput):
+    """Bad usage of the command line: reported as one line, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):
+        # argparse would print the whole usage block; one line naming the argument is clearer.
+        raise UsageError(f"{self.prog}: {message} (see {self.prog} --help)")
+
+
+def _positive_float(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+    if not (v > 0 and v < float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return v
+
+
+def _nonneg_int(text):
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text!r}")
+    return v
+
+
+def _positive_int(text):
+    v = _nonneg_int(text)
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}")
+    return v
+
+
+def _level(text):
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a level in (0, 1], got {text!r}") from None
+    if not (0 < v <= 1):
+        raise argparse.ArgumentTypeError(f"expected a level in (0, 1], got {text!r}")
+    return v
+
+
+def _input_source(text):
+    if text in ("keyboard", "slider", "sim") or (text.startswith("serial:") and len(text) > 7):
+        return text
+    raise argparse.ArgumentTypeError(
+        f"expected keyboard, slider, sim or serial:PORT (e.g. serial:/dev/ttyACM0, serial:auto), got {text!r}")
+
+
+def _trial_options(p):
+    g = p.add_argument_group("trial options")
+    g.add_argument("--task", default="A",
+                   help="A, B, C (the paper's tasks, easiest to hardest), free (no reference: the "
+                        "compliant functionality test), or the path of a task JSON file (format in "
+                        "the README). Default: A")
+    g.add_argument("--input", default="sim", type=_input_source, metavar="SOURCE",
+                   help="the participant's button: keyboard, slider (on-screen), sim (the simulated "
+                        "participant), or serial:PORT / serial:auto (a potentiometer board). Default: sim")
+    g.add_argument("--audio", default="auto", choices=("auto", "simpleaudio", "sounddevice", "wav", "none"),
+                   help="how the discomfort-emulating beeps are played: auto picks the best that works; "
+                        "wav writes <stem>.wav beside the session file; none only logs the schedule. Default: auto")
+    g.add_argument("--side", default="left", choices=("left", "right"),
+                   help="the treated arm (the paper used the left). Default: left")
+    g.add_argument("--participant", default="01", metavar="ID",
+                   help="participant id, used in the file name sub-<ID>_... Default: 01")
+    g.add_argument("--run", type=_positive_int, default=None, metavar="K",
+                   help="run number in the file name; default: the next free one (never overwrites)")
+    g.add_argument("--seed", type=_nonneg_int, default=0, metavar="N",
+                   help="seed of the simulated participant and the simulation. Default: 0")
+    g.add_argument("--duration", type=_positive_float, default=None, metavar="S",
+                   help="trial length in seconds for free mode (tasks run their own path). Default: the path's length")
+    g.add_argument("--t-s", type=_positive_float, default=0.01, metavar="S", dest="t_s",
+                   help="sampling time of the map and the log, s. Default: 0.01")
+    g.add_argument("--realtime", action="store_true",
+                   help="pace a headless trial to the wall clock (implied by a real input device)")
+    g.add_argument("--pybullet-gui", action="store_true",
+                   help="open PyBullet's own 3-D window, paced to real time")
+    g.add_argument("--discomfort-stop", type=_level, default=None, metavar="LEVEL",
+                   help="hold the robot when the input stays at or above LEVEL (0-1) for 0.5 s")
+    g.add_argument("--hold-timeout", type=_positive_float, default=5.0, metavar="S",
+                   help="a headless discomfort hold longer than this ends the trial (saved). Default: 5")
+    g.add_argument("--rom", default=None, metavar="LIMITS",
+                   help='operator limits narrower than the anatomical ranges, e.g. "SE<=110,PE>=0"')
+    g.add_argument("--out", default="runs", metavar="DIR",
+                   help="folder for the session files. Default: runs")
+    g.add_argument("--operator", default="", help="operator's name or initials, stored in the file")
+    g.add_argument("--notes", default="", help="free-text notes stored in the file")
+
+
+def build_parser():
+    top = _Parser(
+        prog="bullet-therapy",
+        description="Discomfort maps for robotic shoulder physiotherapy (simulated KUKA LBR iiwa 7 "
+                    "R800). Without a subcommand the operator GUI opens.",
+    )
+    sub = top.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    p = sub.add_parser("gui", help="the operator's and participant's windows (default)",
+                       description="Open the operator window (and the participant window).")
+    _trial_options(p)
+    p.add_argument("--autostart", action="store_true", help="start the trial at once, no dialog")
+
+    p = sub.add_parser("trial", help="run one trial", description="Run one trial and save its session file.")
+    _trial_options(p)
+    p.add_argument("--headless", action="store_true", help="no window: print one summary line on stdout")
+
+    p = sub.add_parser("study", help="run a whole simulated study",
+                       description="Familiarisation, then each task K times, for N simulated participants.")
+    p.add_argument("--participants", type=_positive_int, required=True, metavar="N")
+    p.add_argument("--repetitions", type=_positive_int, required=True, metavar="K")
+    p.add_argument("--tasks", default="A,B,C", help="comma-separated, run in this order. Default: A,B,C")
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--seed", type=_nonneg_int, default=0, metavar="N")
+    p.add_argument("--audio", default="none", choices=("auto", "simpleaudio", "sounddevice", "wav", "none"))
+    p.add_argument("--side", default="left", choices=("left", "right"))
+    p.add_argument("--jobs", type=_positive_int, default=1, metavar="J", help="parallel processes")
+
+    p = sub.add_parser("analyze", help="Table I and figures from a folder of sessions",
+                       description="Scores, Table I, Figs. 6-7 and delay-compensated maps.")
+    p.add_argument("dir", metavar="DIR")
+    p.add_argument("--out", required=True, metavar="REPORT_DIR")
+
+    p = sub.add_parser("replay", help="play a recorded trial back in the GUI")
+    p.add_argument("file", metavar="FILE.npz")
+
+    p = sub.add_parser("recover", help="assemble a trial cut short (crash, kill) into its .npz")
+    p.add_argument("path", metavar="PATH")
+
+    p = sub.add_parser("calibrate", help="calibrate a potentiometer board's rest and full press")
+    p.add_argument("port", metavar="serial:PORT|serial:auto", type=_input_source)
+
+    p = sub.add_parser("export", help="export a session's samples")
+    p.add_argument("file", metavar="FILE.npz")
+    p.add_argument("--csv", action="store_true", required=True, help="write <stem>.csv beside it")
+    return top
+
+
+def _not_yet(name):
+    def run(args):
+        raise UsageError(f"bullet-therapy {name}: not yet built in this version")
+    return run
+
+
+def _cmd_gui(args):
+    from . import app
+    return app.run_gui(args)
+
+
+def _cmd_trial(args):
+    from . import app
+    return app.run_trial(args)
+
+
+HANDLERS = {
+    "gui": _cmd_gui,
+    "trial": _cmd_trial,
+    "study": _not_yet("study"),
+    "analyze": _not_yet("analyze"),
+    "replay": _not_yet("replay"),
+    "recover": _not_yet("recover"),
+    "calibrate": _not_yet("calibrate"),
+    "export": _not_yet("export"),
+}
+
+
+def main(argv=None):
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # `bullet-therapy [trial options]` means the GUI, as documented.
+    if not argv or (argv[0] not in SUBCOMMANDS and argv[0] not in ("-h", "--help")):
+        argv.insert(0, "gui")
+    try:
+        args = build_parser().parse_args(argv)
+        return int(HANDLERS[args.command](args) or 0)
+    except UsageError as e:
+        print(str(e), file=sys.stderr)
+        return EXIT_USAGE
+    except BadInput as e:
+        # Task files, session files, limits: the message already names the thing and field.
+        print(f"bullet-therapy: {e}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("bullet-therapy: interrupted", file=sys.stderr)
+        return 130
+    except Exception:
+        traceback.print_exc()
+        print("bullet-therapy: internal error (a bug: please report it with the lines above)",
+              file=sys.stderr)
+        return EXIT_INTERNAL
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

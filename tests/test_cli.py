@@ -1,0 +1,67 @@
+"""The command line as a user meets it: a real subprocess, its exit status, stdout and stderr."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def run(*args, cwd=None, env=None, timeout=120):
+    e = dict(os.environ)
+    e.pop("DISPLAY", None)
+    e.update(env or {})
+    return subprocess.run([sys.executable, str(ROOT / "run_app.py"), *args], cwd=cwd or ROOT,
+                          capture_output=True, text=True, timeout=timeout, env=e)
+
+
+def test_help_explains_each_subcommand_and_option():
+    r = run("--help")
+    assert r.returncode == 0
+    for cmd in ("gui", "trial", "study", "analyze", "replay", "recover", "calibrate", "export"):
+        assert cmd in r.stdout
+    r = run("trial", "--help")
+    assert r.returncode == 0
+    for opt in ("--task", "--input", "--audio", "--side", "--participant", "--run", "--seed",
+                "--duration", "--t-s", "--realtime", "--pybullet-gui", "--discomfort-stop",
+                "--hold-timeout", "--rom", "--out", "--headless"):
+        assert opt in r.stdout
+
+
+@pytest.mark.parametrize("args, field", [
+    (["trial", "--headless", "--side", "middle"], "--side"),
+    (["trial", "--headless", "--t-s", "-1"], "--t-s"),
+    (["trial", "--headless", "--input", "joystick"], "--input"),
+    (["trial", "--headless", "--seed", "x"], "--seed"),
+    (["trial", "--headless", "--discomfort-stop", "2"], "--discomfort-stop"),
+    (["study", "--participants", "0", "--repetitions", "1", "--out", "x"], "--participants"),
+    (["trial", "--bogus"], "--bogus"),
+])
+def test_bad_arguments_one_line_exit_2(args, field):
+    r = run(*args)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and field in lines[0] and "Traceback" not in r.stderr
+
+
+def test_bad_task_file_one_line_exit_2(tmp_path):
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"name": "x", "start_deg": [0, 0, 90], "waypoints_deg": [[0, 200, 90]],
+                               "speed_deg_s": 3, "clouds": []}))
+    r = run("trial", "--headless", "--task", str(bad), "--out", str(tmp_path))
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "bad.json" in lines[0] and "waypoints_deg[0]" in lines[0]
+    assert not list(tmp_path.glob("*.npz"))
+
+
+@pytest.mark.parametrize("args", [["analyze", "x", "--out", "y"], ["replay", "f.npz"],
+                                  ["recover", "p"], ["calibrate", "serial:auto"],
+                                  ["export", "f.npz", "--csv"]])
+def test_later_subcommands_say_not_yet_built(args):
+    r = run(*args)
+    assert r.returncode == 2 and "not yet built" in r.stderr and "Traceback" not in r.stderr
