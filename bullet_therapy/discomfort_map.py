@@ -32,10 +32,11 @@ import math
 
 import numpy as np
 
+# The map's grid spans the anatomical ranges of [AR, PE, SE] (paper Sec. II-A).
+from .shoulder import RANGES_DEG
+
 __all__ = ["RANGES_DEG", "WIDTHS_DEG", "DiscomfortMap", "grid_axes"]
 
-#: Anatomical ranges of [AR, PE, SE] in degrees (paper Sec. II-A); the map's grid spans them.
-RANGES_DEG = ((-90.0, 90.0), (-20.0, 160.0), (0.0, 144.0))
 
 #: Default cloud widths [w_AR, w_PE, w_SE] in degrees (the paper's; see DiscomfortMap.update).
 WIDTHS_DEG = (60.0, 25.0, 25.0)
