@@ -25,6 +25,7 @@ Everything here is pure numpy and vectorised: a single state is shape (3,), a ba
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -144,6 +145,8 @@ def shoulder_state(position, rotation, side="left", previous=None):
     _check_side(side)
     p = np.asarray(position, dtype=float)
     R = np.asarray(rotation, dtype=float)
+    if p.shape == (3,) and R.shape == (3, 3):
+        return _state_of_one_pose(p.tolist(), R.tolist(), side, previous)
     if p.shape[-1:] != (3,) or R.shape[-2:] != (3, 3) or p.shape[:-1] != R.shape[:-2] or p.ndim > 2:
         raise ValueError(f"shoulder_state: position {p.shape} and rotation {R.shape} do not match")
     if not (np.all(np.isfinite(p)) and np.all(np.isfinite(R))):
@@ -173,6 +176,32 @@ def shoulder_state(position, rotation, side="left", previous=None):
         ar = np.where(locked, wrap_deg(psi - pe), ar)
     alpha = np.stack([ar, pe, se], axis=-1)
     return alpha[0] if single else alpha
+
+
+def _state_of_one_pose(p, R, side, previous):
+    """`shoulder_state` for one pose in plain Python floats: the estimator runs it at 100 Hz
+    inside the physics loop, where numpy's per-call overhead would cost ten times the work."""
+    vals = p + R[0] + R[1] + R[2]
+    if not all(math.isfinite(v) for v in vals):
+        raise ValueError("shoulder_state: position or rotation is not finite")
+    x, y, z = p
+    if side == "left":
+        # Mirror into the right arm's frame: p -> M p, R -> M R M with M = diag(1, 1, -1).
+        z = -z
+        r10, r12 = R[1][0], -R[1][2]
+        r00, r02, r20, r22 = R[0][0], -R[0][2], -R[2][0], R[2][2]
+    else:
+        r10, r12 = R[1][0], R[1][2]
+        r00, r02, r20, r22 = R[0][0], R[0][2], R[2][0], R[2][2]
+    pe = math.degrees(math.atan2(x, z))
+    se = math.degrees(math.atan2(math.hypot(x, z), -y))
+    if se < GIMBAL_LOCK_SE_DEG:
+        pe = 0.0 if previous is None else float(previous[1])
+        psi = math.degrees(math.atan2(r02 - r20, r00 + r22))
+        ar = (psi - pe + 180.0) % 360.0 - 180.0
+    else:
+        ar = math.degrees(math.atan2(-r10, r12))
+    return np.array([ar, pe, se])
 
 
 def wrap_deg(angle_deg):

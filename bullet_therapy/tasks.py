@@ -179,41 +179,46 @@ class Task:
 
     def _locate(self, t):
         t = np.asarray(t, dtype=float)
-        tc = np.clip(t, 0.0, self.duration_s)
-        k = np.clip(np.searchsorted(self._starts, tc, side="right") - 1, 0, max(self.n_phases - 1, 0))
+        # np.minimum/np.maximum: np.clip's dispatch costs more than the work on a few samples.
+        tc = np.minimum(np.maximum(t, 0.0), self.duration_s)
+        k = np.searchsorted(self._starts, tc, side="right") - 1
+        k = np.minimum(np.maximum(k, 0), max(self.n_phases - 1, 0))
         return t, tc, k
 
     def _progress(self, tau, k):
         """Distance along phase k (deg) and its rate at local time tau."""
         a, ta, T, vp = self._acc, self._acc_t[k], self._durations[k], self._peak[k]
-        tau = np.clip(tau, 0.0, T)
-        s_acc = 0.5 * a * tau ** 2
-        s_cru = 0.5 * a * ta ** 2 + vp * (tau - ta)
+        tau = np.minimum(np.maximum(tau, 0.0), T)
         rem = T - tau
-        s_dec = self._lengths[k] - 0.5 * a * rem ** 2
-        s = np.where(tau < ta, s_acc, np.where(tau <= T - ta, s_cru, s_dec))
-        v = np.where(tau < ta, a * tau, np.where(tau <= T - ta, vp, a * rem))
+        accelerating, cruising = tau < ta, tau <= T - ta
+        s = np.where(accelerating, 0.5 * a * tau ** 2,
+                     np.where(cruising, 0.5 * a * ta ** 2 + vp * (tau - ta),
+                              self._lengths[k] - 0.5 * a * rem ** 2))
+        v = np.where(accelerating, a * tau, np.where(cruising, vp, a * rem))
         return s, v
+
+    def reference(self, t):
+        """``(alpha_ref(t), alpha_ref_rate(t))`` in one pass: what the session loop asks for
+        once per sample for all its physics steps."""
+        if self.n_phases == 0:
+            shape = np.shape(t) + (3,)
+            return np.broadcast_to(self.start_deg, shape).copy(), np.zeros(shape)
+        t, tc, k = self._locate(t)
+        s, v = self._progress(tc - self._starts[k], k)
+        v = np.where((t < 0) | (t > self.duration_s), 0.0, v)
+        d = self._dirs[k]
+        return self.waypoints_deg[k] + s[..., None] * d, v[..., None] * d
 
     def alpha_ref(self, t):
         """Reference shoulder state [AR, PE, SE] (deg) at time t (scalar or (N,)) -> (3,) | (N, 3).
 
         Before 0 it is the start pose, after the end the last waypoint.
         """
-        if self.n_phases == 0:
-            return np.broadcast_to(self.start_deg, np.shape(t) + (3,)).copy()
-        t, tc, k = self._locate(t)
-        s, _ = self._progress(tc - self._starts[k], k)
-        return self.waypoints_deg[k] + s[..., None] * self._dirs[k]
+        return self.reference(t)[0]
 
     def alpha_ref_rate(self, t):
         """Rate of the reference state (deg/s) at time t; zero outside [0, duration]."""
-        if self.n_phases == 0:
-            return np.zeros(np.shape(t) + (3,))
-        t, tc, k = self._locate(t)
-        _, v = self._progress(tc - self._starts[k], k)
-        v = np.where((t < 0) | (t > self.duration_s), 0.0, v)
-        return v[..., None] * self._dirs[k]
+        return self.reference(t)[1]
 
     def phase(self, t):
         """Number (1-based, as in paper Fig. 6) of the phase running at time t."""
@@ -263,21 +268,42 @@ def trilinear(values, axes, points):
     anatomical range, so only estimates just past a limit get there).
     """
     pts = np.asarray(points, dtype=float)
+    if pts.shape == (3,):
+        return _trilinear_point(values, axes, pts.tolist())
     flat = pts.reshape(-1, 3)
-    idx, frac = [], []
-    for j, ax in enumerate(axes):
-        step = ax[1] - ax[0]
-        u = np.clip((flat[:, j] - ax[0]) / step, 0.0, len(ax) - 1)
-        i0 = np.minimum(np.floor(u).astype(int), len(ax) - 2)
-        idx.append(i0)
-        frac.append(u - i0)
-    (i, j, k), (fx, fy, fz) = idx, frac
+    n = [len(ax) for ax in axes]
+    u = [np.minimum(np.maximum((flat[:, j] - ax[0]) / (ax[1] - ax[0]), 0.0), n[j] - 1)
+         for j, ax in enumerate(axes)]
+    i0 = [np.minimum(uj.astype(int), nj - 2) for uj, nj in zip(u, n)]
+    fx, fy, fz = (uj - ij for uj, ij in zip(u, i0))
+    i, j, k = i0
+    # The eight corners as two (N, 2, 2, 2)-shaped gathers would cost more than this loop
+    # for the one point per sample the session loop asks for.
     out = np.zeros(len(flat))
     for di, wx in ((0, 1 - fx), (1, fx)):
         for dj, wy in ((0, 1 - fy), (1, fy)):
             for dk, wz in ((0, 1 - fz), (1, fz)):
                 out += wx * wy * wz * values[i + di, j + dj, k + dk]
     return out.reshape(pts.shape[:-1])[()]
+
+
+def _trilinear_point(values, axes, point):
+    """`trilinear` for one point in plain Python floats: the session loop's 100 Hz lookup,
+    where numpy's per-call overhead on 1-element arrays would cost ten times the work."""
+    idx, frac = [], []
+    for x, ax in zip(point, axes):
+        n = len(ax)
+        u = min(max((x - float(ax[0])) / float(ax[1] - ax[0]), 0.0), n - 1.0)
+        i = min(int(u), n - 2)
+        idx.append(i)
+        frac.append(u - i)
+    (i, j, k), (fx, fy, fz) = idx, frac
+    c = values[i:i + 2, j:j + 2, k:k + 2].tolist()
+    c00 = c[0][0][0] * (1 - fz) + c[0][0][1] * fz
+    c01 = c[0][1][0] * (1 - fz) + c[0][1][1] * fz
+    c10 = c[1][0][0] * (1 - fz) + c[1][0][1] * fz
+    c11 = c[1][1][0] * (1 - fz) + c[1][1][1] * fz
+    return (c00 * (1 - fy) + c01 * fy) * (1 - fx) + (c10 * (1 - fy) + c11 * fy) * fx
 
 
 def tasks_dir():

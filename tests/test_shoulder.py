@@ -6,7 +6,7 @@ from hypothesis import given, settings, strategies as st
 from scipy.spatial.transform import Rotation
 
 from bullet_therapy.shoulder import (
-    BraceTie, elbow_pose, rot_x, shoulder_rotation, shoulder_state)
+    BraceTie, elbow_pose, rot_x, shoulder_rotation, shoulder_state, wrap_deg)
 
 MIRROR = np.diag([1.0, 1.0, -1.0])
 
@@ -162,3 +162,16 @@ def test_default_tie_flange_z_along_humerus_x_along_forearm():
     np.testing.assert_allclose(R_ee, R_el @ rot_x(-90), atol=1e-12)
     np.testing.assert_allclose(R_ee[:, 2], R_el[:, 1], atol=1e-12)   # towards the shoulder
     np.testing.assert_allclose(R_ee[:, 0], R_el[:, 0], atol=1e-12)   # along the forearm
+
+
+@settings(max_examples=300)
+@given(st.lists(st.floats(1e-3, 2) | st.floats(-2, -1e-3), min_size=3, max_size=3),
+       st.lists(st.floats(1e-3, 1) | st.floats(-1, -1e-3), min_size=9, max_size=9),
+       st.sampled_from(["left", "right"]), st.none() | states)
+def test_single_pose_path_equals_the_batch_path(p, R, side, previous):
+    # One pose takes a plain-float path for speed; it must agree with the vectorised one.
+    # (Exact zeros are left out: atan2 of signed zeros is a matter of rounding order.)
+    p, R = np.array(p), np.array(R).reshape(3, 3)
+    one = shoulder_state(p, R, side, previous=previous)
+    batch = shoulder_state(p[None], R[None], side, previous=previous)[0]
+    np.testing.assert_allclose(wrap_deg(one - batch), 0.0, atol=1e-9)
