@@ -1,0 +1,1002 @@
+"""The simulated therapy world: a KUKA LBR iiwa 7 R800 holding a person's arm in a brace.
+
+The PyBullet shell of the project (DESIGN.md sections 1, 6 and 9). It builds the world (the
+robot of ``assets/urdf/iiwa7.urdf``, a seated person whose treated arm has a three-joint
+glenohumeral joint in the ISB order, so that its joint values *are* the ground-truth shoulder
+state, and the brace: a fixed constraint between the flange and the forearm through the
+end-effector-to-elbow tie), runs it at 1 kHz under torque control and offers three modes:
+
+- ``therapy``: Cartesian impedance (400 N/m, 20 Nm/rad) with null-space control follows a
+  reference in shoulder space: reference -> elbow pose -> flange pose -> robot base frame;
+- ``compliant`` (paper Sec. III-C): K = D = 0 with gravity compensation; the simulated person
+  moves their own arm along a scripted path with their own joint torques;
+- ``hold``: impedance about the flange pose at the moment the mode was entered.
+
+The shoulder state is estimated from the robot's joint encoders through the robot's own
+numpy kinematics (:mod:`bullet_therapy.iiwa`), the brace tie and
+:func:`bullet_therapy.shoulder.shoulder_state` with the GH centre where the placement says it
+is; the human model only supplies the ground truth.
+
+>>> w = TherapyWorld(side="left")                              # doctest: +SKIP
+>>> w.check_path([[0, 0, 90], [0, 90, 90]])                    # doctest: +SKIP
+>>> w.settle([0, 0, 90]); w.step([0, 0, 90], [0, 0, 0])        # doctest: +SKIP
+>>> w.estimate(), w.ground_truth()                             # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import os
+import tempfile
+from time import perf_counter as _perf
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import iiwa
+from .impedance import (arm_support_wrench, damping_from_ratio, damping_unit_mass, stiffness,
+                        task_inertia, velocity_limit_torque)
+from .reachability import (MARGIN_DEG, Placement, UnreachableError, check_path as _check_path,
+                           densify, flange_pose)
+from .shoulder import BraceTie, UPPER_ARM_M, check_state, elbow_pose, shoulder_state
+
+
+class _Silenced:
+    """Send file descriptors 1 and 2 to /dev/null for a while: PyBullet's C code prints
+    (its build banner at import, solver messages) straight to them, and the CLI's stdout
+    must stay clean."""
+
+    def __enter__(self):
+        try:
+            self._libc = ctypes.CDLL(None)
+        except OSError:  # pragma: no cover - not on a libc platform
+            self._libc = None
+        for stream in (getattr(__import__("sys"), "stdout", None), getattr(__import__("sys"), "stderr", None)):
+            try:
+                stream.flush()
+            except Exception:
+                pass
+        self._saved = [os.dup(1), os.dup(2)]
+        self._devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(self._devnull, 1)
+        os.dup2(self._devnull, 2)
+        return self
+
+    def __exit__(self, *exc):
+        if self._libc is not None:
+            self._libc.fflush(None)
+        os.dup2(self._saved[0], 1)
+        os.dup2(self._saved[1], 2)
+        for fd in self._saved + [self._devnull]:
+            os.close(fd)
+        return False
+
+
+with _Silenced():
+    import pybullet as p  # noqa: E402
+
+__all__ = ["TherapyWorld", "Placement", "UnreachableError", "HumanArm", "ControllerParams",
+           "human_urdf_text", "write_human_urdfs", "assets_dir", "MODES"]
+
+MODES = ("therapy", "compliant", "hold")
+DT = 0.001
+
+
+def assets_dir():
+    """The assets folder: the repository's ``assets/`` beside the package if it exists,
+    else the installed copy inside the package."""
+    here = Path(__file__).resolve().parent
+    repo = here.parent / "assets"
+    return repo if repo.exists() else here / "assets"
+
+
+# ----------------------------------------------------------------------------------------
+# The simulated person
+
+@dataclass(frozen=True)
+class HumanArm:
+    """The simulated person's treated arm (a typical adult).
+
+    Lengths in m, masses in kg; ``passive_*`` and ``muscle_*`` per joint in the order
+    [AR, PE, SE] (Nm/rad, Nms/rad). The elbow frame (where the brace ties the arm to the
+    flange) lies ``brace_offset_m`` beyond the elbow along the humerus, so the estimator's
+    L is ``upper_arm_m + brace_offset_m``. ``gh_offset_m``: displacement of the true GH
+    centre from where the placement puts it (shoulder frame): the estimator does not know it.
+    Segment data after Winter (upper arm COM at 0.436 of its length; forearm and hand COM
+    0.682 of the elbow-wrist length from the elbow).
+    """
+
+    upper_arm_m: float = 0.31
+    brace_offset_m: float = 0.03
+    forearm_m: float = 0.27
+    upper_arm_kg: float = 2.0
+    forearm_hand_kg: float = 1.5
+    upper_arm_com: float = 0.436
+    forearm_com: float = 0.682
+    passive_stiffness: tuple = (0.5, 1.0, 1.0)
+    passive_damping: tuple = (0.3, 0.5, 0.5)
+    rest_deg: tuple = (0.0, 20.0, 30.0)
+    muscle_kp: tuple = (20.0, 60.0, 60.0)
+    muscle_kd: tuple = (2.0, 6.0, 6.0)
+    gh_offset_m: tuple = (0.0, 0.0, 0.0)
+
+    @classmethod
+    def with_elbow_distance(cls, L=UPPER_ARM_M, **kw):
+        """An arm whose elbow frame is L from the GH centre (upper arm L - brace offset)."""
+        b = kw.pop("brace_offset_m", cls.brace_offset_m)
+        return cls(upper_arm_m=L - b, brace_offset_m=b, **kw)
+
+    @property
+    def elbow_distance_m(self):
+        return self.upper_arm_m + self.brace_offset_m
+
+    def segments(self):
+        """[(mass, COM in the humerus frame)] for the upper arm and the forearm + hand."""
+        return [(self.upper_arm_kg, np.array([0.0, -self.upper_arm_com * self.upper_arm_m, 0.0])),
+                (self.forearm_hand_kg, np.array([self.forearm_com * self.forearm_m, -self.upper_arm_m, 0.0]))]
+
+
+#: Link indices of the human model: GH joints (PE, SE, AR), then the fixed elbow.
+_H_PE, _H_SE, _H_AR, _H_FOREARM = 0, 1, 2, 3
+_SKIN = "0.93 0.76 0.62 1"
+_SHIRT = "0.25 0.42 0.65 1"
+_BRACE = "0.15 0.15 0.17 1"
+_PAD = "0.3 0.7 0.9 1"
+
+
+def _v(geom, xyz, rpy, colour):
+    return (f'    <visual><origin xyz="{xyz}" rpy="{rpy}"/><geometry>{geom}</geometry>'
+            f'<material name="c{colour.replace(" ", "_").replace(".", "")}"><color rgba="{colour}"/></material></visual>\n')
+
+
+def human_urdf_text(side="left", arm=HumanArm()):
+    """URDF of the seated person with the treated ``side`` arm in the brace.
+
+    The base link (fixed) is the thorax; its frame is the shoulder frame of DESIGN.md
+    section 1 at the treated arm's GH centre (x anterior, y up, z to the subject's right).
+    Three revolute joints in the ISB order (right arm: PE about +y, SE about -x, AR about +y;
+    left arm mirrored: -y, +x, -y) so that the joint values are [PE, SE, AR] in radians;
+    then the humerus, and the forearm + hand (elbow fixed at 90 deg flexion, forearm along
+    the humerus frame's +x) carrying the brace. No collision shapes; no joint damping here
+    (the world applies the passive torques itself).
+    """
+    if side not in ("left", "right"):
+        raise ValueError(f"side: expected 'left' or 'right', got {side!r}")
+    s = 1.0 if side == "right" else -1.0
+    med = -s * 0.18  # z of the body's mid-line: medial of the treated shoulder
+    lu, b, lf = arm.upper_arm_m, arm.brace_offset_m, arm.forearm_m
+    half_pi = f"{math.pi / 2:.9f}"
+    thorax = (
+        _v('<box size="0.22 0.50 0.30"/>', f"0 -0.23 {med:g}", "0 0 0", _SHIRT)
+        + _v('<sphere radius="0.06"/>', "0 0 0", "0 0 0", _SHIRT)
+        + _v('<sphere radius="0.06"/>', f"0 0 {2 * med:g}", "0 0 0", _SHIRT)
+        + _v(f'<cylinder radius="0.06" length="{abs(2 * med):g}"/>', f"0 0 {med:g}", "0 0 0", _SHIRT)
+        + _v('<cylinder radius="0.05" length="0.12"/>', f"0 0.08 {med:g}", f"{half_pi} 0 0", _SKIN)
+        + _v('<sphere radius="0.11"/>', f"0.01 0.24 {med:g}", "0 0 0", _SKIN)
+        # the other arm, hanging, and the thighs of a seated person
+        + _v('<capsule radius="0.045" length="0.5"/>', f"0 -0.3 {2 * med:g}", f"{half_pi} 0 0", _SHIRT)
+        + _v('<box size="0.45 0.14 0.32"/>', f"0.18 -0.55 {med:g}", "0 0 0", "0.2 0.2 0.3 1")
+    )
+    upper = (_v(f'<capsule radius="0.045" length="{lu - 0.04:g}"/>', f"0 {-lu / 2:g} 0", f"{half_pi} 0 0", _SKIN))
+    forearm = (
+        _v(f'<capsule radius="0.035" length="{lf - 0.02:g}"/>', f"{lf / 2:g} 0 0", f"0 {half_pi} 0", _SKIN)
+        + _v('<box size="0.09 0.03 0.08"/>', f"{lf + 0.05:g} 0 0", "0 0 0", _SKIN)
+        # the brace: a padded trough under the forearm and a plate under the elbow
+        + _v(f'<box size="{lf:g} 0.012 0.09"/>', f"{lf / 2:g} -0.045 0", "0 0 0", _PAD)
+        + _v('<cylinder radius="0.055" length="0.012"/>', f"0 {-b + 0.006:g} 0", f"{half_pi} 0 0", _BRACE)
+        + _v(f'<box size="0.05 {b:g} 0.05"/>', f"0 {-b / 2:g} 0", "0 0 0", _BRACE)
+    )
+    (m_u, c_u), (m_f, c_f) = arm.segments()
+    c_f_local = c_f - np.array([0.0, -lu, 0.0])
+    Iu_t, Iu_l = m_u * (0.322 * lu) ** 2, m_u * (0.1 * lu) ** 2
+    If_t, If_l = m_f * (0.468 * lf) ** 2, m_f * (0.12 * lf) ** 2
+
+    def link(name, mass, com, I, visuals=""):
+        return (f'  <link name="{name}">\n    <inertial><origin xyz="{com[0]:g} {com[1]:g} {com[2]:g}"/>'
+                f'<mass value="{mass:g}"/><inertia ixx="{I[0]:g}" ixy="0" ixz="0" iyy="{I[1]:g}" iyz="0" '
+                f'izz="{I[2]:g}"/></inertial>\n{visuals}  </link>')
+
+    def joint(name, parent, child, axis, xyz="0 0 0", lower=None, upper=None):
+        kind = "fixed" if axis is None else "revolute"
+        txt = (f'  <joint name="{name}" type="{kind}">\n    <parent link="{parent}"/><child link="{child}"/>\n'
+               f'    <origin xyz="{xyz}" rpy="0 0 0"/>\n')
+        if axis is not None:
+            txt += (f'    <axis xyz="{axis[0]:g} {axis[1]:g} {axis[2]:g}"/>\n'
+                    f'    <limit lower="{math.radians(lower):.6f}" upper="{math.radians(upper):.6f}" effort="200" velocity="10"/>\n'
+                    f'    <dynamics damping="0" friction="0"/>\n')
+        return txt + "  </joint>"
+
+    tiny = (1e-4, 1e-4, 1e-4)
+    parts = [
+        '<?xml version="1.0"?>',
+        f'<!-- Simulated person, {side} arm in the brace (generated by bullet_therapy.world.human_urdf_text).',
+        f'     Joint values = ground-truth shoulder state: gh_pe = PE, gh_se = SE, gh_ar = AR (rad).',
+        f'     Upper arm {lu:g} m, elbow frame {lu + b:g} m from the GH centre; {m_u:g} kg upper arm,',
+        f'     {m_f:g} kg forearm and hand. -->',
+        f'<robot name="human_{side}">',
+        link("thorax", 30.0, (0.0, -0.23, med), (1.0, 1.0, 1.0), thorax),
+        link("gh_pe_link", 0.05, (0, 0, 0), tiny),
+        link("gh_se_link", 0.05, (0, 0, 0), tiny),
+        link("humerus", m_u, c_u, (Iu_t, Iu_l, Iu_t), upper),
+        link("forearm_hand", m_f, c_f_local, (If_l, If_t, If_t), forearm),
+        # joint limits a little beyond the anatomical ranges; they never touch in a task
+        joint("gh_pe", "thorax", "gh_pe_link", (0, s, 0), lower=-60, upper=180),
+        joint("gh_se", "gh_pe_link", "gh_se_link", (-s, 0, 0), lower=-30, upper=170),
+        joint("gh_ar", "gh_se_link", "humerus", (0, s, 0), lower=-120, upper=120),
+        joint("elbow", "humerus", "forearm_hand", None, xyz=f"0 {-lu:g} 0"),
+        "</robot>\n",
+    ]
+    return "\n".join(parts)
+
+
+def write_human_urdfs(directory=None, arm=HumanArm()):
+    """Write ``human_left.urdf`` and ``human_right.urdf`` (the default arm) into
+    ``directory`` (default: ``assets/urdf``). Returns the paths."""
+    d = Path(directory) if directory is not None else assets_dir() / "urdf"
+    d.mkdir(parents=True, exist_ok=True)
+    out = []
+    for side in ("left", "right"):
+        path = d / f"human_{side}.urdf"
+        path.write_text(human_urdf_text(side, arm))
+        out.append(path)
+    return out
+
+
+# ----------------------------------------------------------------------------------------
+# Controller parameters
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """Gains and rates of the impedance controller.
+
+    ``damping``: ``"unit_mass"`` for the paper's D = 2 sqrt(K), or ``"ratio"`` for damping
+    ratio ``zeta`` on the robot's task-space inertia. ``nullspace_stiffness`` P_N (Nm/rad);
+    D_N = 2 sqrt(P_N) unless ``nullspace_damping`` is given. ``slow_period`` steps between
+    updates of the slowly varying terms (Jacobian, null-space projector, task-space inertia,
+    damping, the robot's gravity torques and the arm's gravity load) and of the mapping of
+    the shoulder-space reference to the flange (in between, the reference pose moves on with
+    its exact twist); ``human_period`` between updates of the person's joint torques;
+    ``ik_period`` between updates of the null-space reference posture (multiples of
+    ``slow_period``). ``arm_feedforward``:
+    add the nominal arm's gravity load on the brace (from the estimated state) in therapy
+    and hold; ``arm_feedforward_compliant`` also in compliant mode (off: in the functionality
+    test the person carries their own arm).
+    """
+
+    k_translation: float = 400.0
+    k_rotation: float = 20.0
+    damping: str = "unit_mass"
+    zeta: float = 1.0
+    nullspace_stiffness: float = 10.0
+    nullspace_damping: float = None
+    slow_period: int = 40
+    human_period: int = 10
+    ik_period: int = 40
+    arm_feedforward: bool = True
+    arm_feedforward_compliant: bool = False
+    pose: str = "taylor"
+    velocity_limit_fraction: float = 0.8
+    velocity_limit_gain: float = 20.0
+
+
+def _quat_from_matrix(R):
+    """Quaternion [x, y, z, w] of a rotation matrix (array or nested lists)."""
+    if isinstance(R, np.ndarray):
+        R = R.tolist()
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R
+    t = r00 + r11 + r22
+    if t > 0:
+        s = math.sqrt(t + 1.0) * 2
+        return [(r21 - r12) / s, (r02 - r20) / s, (r10 - r01) / s, 0.25 * s]
+    d = [r00, r11, r22]
+    i = d.index(max(d))
+    j, k = (i + 1) % 3, (i + 2) % 3
+    s = math.sqrt(1.0 + R[i][i] - R[j][j] - R[k][k]) * 2
+    q = [0.0, 0.0, 0.0, 0.0]
+    q[i] = 0.25 * s
+    q[j] = (R[j][i] + R[i][j]) / s
+    q[k] = (R[k][i] + R[i][k]) / s
+    q[3] = (R[k][j] - R[j][k]) / s
+    return q
+
+
+def _rotvec(R):
+    """Rotation vector of a rotation matrix given as 9 floats (row-major); scalar math,
+    valid for angles well below pi (the controller's errors)."""
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = R
+    c = (r00 + r11 + r22 - 1.0) * 0.5
+    c = 1.0 if c > 1.0 else (-1.0 if c < -1.0 else c)
+    a = math.acos(c)
+    s = math.sin(a)
+    f = 0.5 if a < 1e-6 else a / (2.0 * s) if s > 1e-9 else 0.5
+    return (f * (r21 - r12), f * (r02 - r20), f * (r10 - r01))
+
+
+# ----------------------------------------------------------------------------------------
+
+class TherapyWorld:
+    """The robot, the person and the brace in one PyBullet world, stepped at 1 kHz.
+
+    Parameters
+    ----------
+    side : "left" | "right"
+        The treated arm.
+    placement : Placement or None
+        Where the person sits relative to the robot; None: ``Placement.default(side)``.
+    tie : BraceTie
+        The brace's tie between the flange and the elbow frame (and its mounting angle).
+    upper_arm_m : float
+        L, GH centre to the elbow frame, as the robot assumes it (reference mapping and
+        estimator). The simulated arm is ``human`` (default: an arm with the same L).
+    gui : bool
+        Open PyBullet's own window (pacing is the caller's job).
+    seed : int
+        Seed of the IK restarts.
+    human : HumanArm or None
+        The simulated person's arm (true geometry, passive properties, muscles, GH offset).
+    controller : ControllerParams or None
+    """
+
+    def __init__(self, side="left", placement=None, tie=BraceTie(), upper_arm_m=UPPER_ARM_M,
+                 gui=False, seed=0, human=None, controller=None, start_deg=(0.0, 0.0, 90.0),
+                 profile=False, solver="dantzig", solver_iterations=10):
+        if side not in ("left", "right"):
+            raise ValueError(f"side: expected 'left' or 'right', got {side!r}")
+        self.side = side
+        self.placement = Placement.default(side) if placement is None else placement
+        self.tie = tie
+        self.L = float(upper_arm_m)
+        self.human = HumanArm.with_elbow_distance(self.L) if human is None else human
+        self.params = ControllerParams() if controller is None else controller
+        self.seed = int(seed)
+        self.gui = bool(gui)
+        self._tmpdir = None
+        self._mode = "therapy"
+        self._closed = False
+
+        self.cid = p.connect(p.GUI if gui else p.DIRECT)
+        if self.cid < 0:
+            raise RuntimeError("could not start PyBullet (no display for the GUI?)")
+        c = self.cid
+        p.setTimeStep(DT, physicsClientId=c)
+        p.setGravity(0, 0, -9.81, physicsClientId=c)
+        # The brace's fixed constraint is most of the physics' cost. The MLCP (Dantzig)
+        # solver keeps it rigid to ~1e-4 mm / 1e-5 deg and costs less than the default
+        # iterative solver; it announces itself on stdout, hence the silencing (and one
+        # silenced step below).
+        with _Silenced():
+            p.setPhysicsEngineParameter(numSolverIterations=int(solver_iterations), physicsClientId=c)
+            if solver == "dantzig":
+                p.setPhysicsEngineParameter(constraintSolverType=p.CONSTRAINT_SOLVER_LCP_DANTZIG,
+                                            physicsClientId=c)
+        if gui:
+            p.configureDebugVisualizer(p.COV_ENABLE_GUI, 0, physicsClientId=c)
+            p.resetDebugVisualizerCamera(1.8, 150, -20, list(self.placement.p * 0.5), physicsClientId=c)
+
+        urdf_dir = assets_dir() / "urdf"
+        self.robot = p.loadURDF(str(urdf_dir / "iiwa7.urdf"), [0, 0, 0], [0, 0, 0, 1], useFixedBase=True,
+                                flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c)
+        # The human: static file for the default arm, else a generated one.
+        text = human_urdf_text(side, self.human)
+        static = urdf_dir / f"human_{side}.urdf"
+        if static.exists() and static.read_text() == text:
+            hpath = static
+        else:
+            self._tmpdir = tempfile.TemporaryDirectory(prefix="bullet_therapy_")
+            hpath = Path(self._tmpdir.name) / f"human_{side}.urdf"
+            hpath.write_text(text)
+        R_pl = self.placement.R
+        self._gh_true = self.placement.p + R_pl @ np.asarray(self.human.gh_offset_m, dtype=float)
+        self.body = p.loadURDF(str(hpath), list(self._gh_true), _quat_from_matrix(R_pl), useFixedBase=True,
+                               flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c)
+
+        self._rj = list(range(7))
+        self._hj = [_H_PE, _H_SE, _H_AR]
+        # default velocity motors off: torque control only (robot and human)
+        p.setJointMotorControlArray(self.robot, self._rj, p.VELOCITY_CONTROL, forces=[0.0] * 7, physicsClientId=c)
+        p.setJointMotorControlArray(self.body, self._hj, p.VELOCITY_CONTROL, forces=[0.0] * 3, physicsClientId=c)
+        # no velocity drag on any link: the only damping is what the models say
+        for body, n in ((self.robot, 8), (self.body, 4)):
+            for j in range(-1, n):
+                p.changeDynamics(body, j, linearDamping=0.0, angularDamping=0.0, physicsClientId=c)
+
+        # constant controller pieces
+        self._K = stiffness(self.params.k_translation, self.params.k_rotation)
+        self._Kd = np.diag(self._K).copy()
+        self._PN = self.params.nullspace_stiffness
+        self._DN = (2.0 * math.sqrt(self._PN) if self.params.nullspace_damping is None
+                    else self.params.nullspace_damping)
+        self._hk = np.array(self.human.passive_stiffness, float)[[1, 2, 0]]  # joint order PE, SE, AR
+        self._hc = np.array(self.human.passive_damping, float)[[1, 2, 0]]
+        self._hrest = np.radians(np.array(self.human.rest_deg, float)[[1, 2, 0]])
+        self._hkp = np.array(self.human.muscle_kp, float)[[1, 2, 0]]
+        self._hkd = np.array(self.human.muscle_kd, float)[[1, 2, 0]]
+        self._hk_l, self._hc_l, self._hrest_l = self._hk.tolist(), self._hc.tolist(), self._hrest.tolist()
+        self._h_axes = [np.array(p.getJointInfo(self.body, j, physicsClientId=c)[13]) for j in self._hj]
+        self._hkp_l, self._hkd_l = self._hkp.tolist(), self._hkd.tolist()
+        self._vel_check = float(self.params.velocity_limit_fraction * iiwa.VELOCITY_LIMITS.min())
+        self._neg_lim = -iiwa.TORQUE_LIMITS_NM
+        self._D_unit = damping_unit_mass(self._K)
+        self._fl_com = list(iiwa.LINK_INERTIA[8][1])
+        self._prof = [0.0, 0.0, 0.0, 0] if profile else None
+        if self.params.pose not in ("taylor", "exact"):
+            raise ValueError(f"controller.pose: expected 'taylor' or 'exact', got {self.params.pose!r}")
+        self._taylor = self.params.pose == "taylor"
+        nominal = HumanArm.with_elbow_distance(self.L)
+        self._arm_model = nominal.segments()  # what the robot assumes about the arm's load
+        self._arm_masses = np.array([m for m, _ in self._arm_model])
+        self._arm_coms = np.array([c_ for _, c_ in self._arm_model])
+        self._q_path_start = None
+        self._path = None  # (dense states, joint path) of the last checked path
+        self._path_idx = 0
+        # cached frames: base <- shoulder rotation, GH centre, the tie
+        self._R_pl = self.placement.R
+        self._R_pl_T = self._R_pl.T.copy()
+        self._gh = self.placement.p
+        self._E = self.tie.ee_R_elbow
+        self._E_T = self._E.T.copy()
+        self._off = np.asarray(self.tie.offset_m, dtype=float)
+        self._has_off = bool(np.any(self._off))
+
+        # put everything at the start pose and tie the brace
+        alpha0 = check_state(start_deg, what="start state")
+        q0 = self._solve(alpha0)
+        self._reset_pose(alpha0, q0)
+        self._tie_brace()
+        with _Silenced():  # the solver's messages come with the first step
+            p.stepSimulation(physicsClientId=c)
+        self._reset_pose(alpha0, q0)
+        self._init_state(alpha0, q0)
+
+    # ------------------------------------------------------------------ building blocks
+    def _solve(self, alpha, q_seed=None):
+        """IK of the flange pose that puts the *true* arm at alpha."""
+        if q_seed is None and self._q_path_start is not None:
+            q_seed = self._q_path_start
+        p_f, R_f = self._true_flange_pose(alpha)
+        if q_seed is not None:
+            q, err = iiwa.ik(p_f, R_f, q_seed, iters=300)
+            if err < 1e-5:
+                return q
+        rng_best = None
+        for k in range(3):
+            sols = _ik_restarts(p_f, R_f, seed=self.seed + k)
+            if sols:
+                rng_best = sols[0][0]
+                break
+        if rng_best is None:
+            raise UnreachableError(
+                f"unreachable state [AR, PE, SE] = {list(np.round(alpha, 1))} deg ({self.side} arm): "
+                "no IK solution (out of the robot's reach)", index=0, state_deg=alpha)
+        return rng_best
+
+    def _true_flange_pose(self, alpha):
+        """Flange pose (base frame) that puts the simulated arm at alpha (true geometry)."""
+        pl = Placement(tuple(self._gh_true), self.placement.facing_deg)
+        return flange_pose(alpha, self.side, pl, self.tie, self.human.elbow_distance_m)
+
+    def _reset_pose(self, alpha, q):
+        c = self.cid
+        for i in range(7):
+            p.resetJointState(self.robot, i, float(q[i]), 0.0, physicsClientId=c)
+        hq = np.radians([alpha[1], alpha[2], alpha[0]])
+        for j, v in zip(self._hj, hq):
+            p.resetJointState(self.body, j, float(v), 0.0, physicsClientId=c)
+
+    def _tie_brace(self):
+        """JOINT_FIXED constraint flange <-> forearm: the elbow frame is at the tie's offset
+        and orientation in the flange frame, and on the humerus axis ``brace_offset`` beyond
+        the elbow in the forearm link (constraint frames are relative to the links' centres
+        of mass)."""
+        c = self.cid
+        fl_com = np.asarray(iiwa.LINK_INERTIA[8][1])
+        (_, _), (_, c_f) = self.human.segments()
+        lu = self.human.upper_arm_m
+        c_f_local = c_f - np.array([0.0, -lu, 0.0])
+        elbow_in_forearm = np.array([0.0, -self.human.brace_offset_m, 0.0])
+        self.constraint = p.createConstraint(
+            self.robot, iiwa.FLANGE_LINK, self.body, _H_FOREARM, p.JOINT_FIXED, [0, 0, 0],
+            list(np.asarray(self.tie.offset_m, float) - fl_com), list(elbow_in_forearm - c_f_local),
+            _quat_from_matrix(self.tie.ee_R_elbow), [0, 0, 0, 1], physicsClientId=c)
+        p.changeConstraint(self.constraint, maxForce=5000.0, physicsClientId=c)
+
+    def _init_state(self, alpha, q):
+        self._t = 0.0
+        self._k = 0
+        self._q_r = np.array(q, float)
+        self._alpha_ref = np.array(alpha, float)
+        self._alpha_ref_vel = np.zeros(3)
+        self._alpha_prev = np.array(alpha, float)
+        self._tau = np.zeros(7)
+        self._tau_h = [0.0, 0.0, 0.0]
+        self._g_h = np.zeros(3)
+        self._stats_reset()
+        self._set_reference(alpha, np.zeros(3))
+        self._set_human_damping()
+        self._slow_update(full=True)
+
+    def _stats_reset(self):
+        self._n = 0
+        self._tau_rate_sq = np.zeros(7)
+        self._min_margin = np.inf
+        self._max_vel_ratio = 0.0
+        self._n_saturated = 0
+
+    def _robot_state(self):
+        st = p.getJointStates(self.robot, self._rj, physicsClientId=self.cid)
+        return np.array([s[0] for s in st]), np.array([s[1] for s in st])
+
+    # ------------------------------------------------------------------ reference mapping
+    def reference_flange_pose(self, alpha_deg):
+        """Flange pose (base frame) for a shoulder state, with the robot's assumptions
+        (nominal GH centre from the placement, L = ``upper_arm_m``)."""
+        return flange_pose(alpha_deg, self.side, self.placement, self.tie, self.L)
+
+    def _set_reference(self, alpha, vel):
+        """Reference pose and twist of the flange from a shoulder-space reference.
+
+        The twist is exact: the humerus turns about the GH centre with the angular velocity
+        of the ISB sequence (right arm ``w = y PE' - R_y(PE) x SE' + R y AR'``; the left arm
+        its mirror image, ``w_left = -M w_right``), and the flange moves with it."""
+        self._alpha_ref = a = np.asarray(alpha, float)
+        self._alpha_ref_vel = da = np.asarray(vel, float)
+        p_s, R_s = elbow_pose(a, self.side, self.L)
+        Rb = self._R_pl
+        R_e = Rb @ R_s
+        R_r = R_e @ self._E_T
+        p_e = self._gh + Rb @ p_s
+        p_r = p_e - R_r @ self._off if self._has_off else p_e
+        if da[0] or da[1] or da[2]:
+            pe = math.radians(a[1])
+            d = np.radians(da)
+            sg = 1.0 if self.side == "right" else -1.0
+            # right: [0,1,0] PE' - [cPE, 0, -sPE] SE' + R[:,1] AR'; left: the mirror image
+            w_s = (sg * np.array([0.0, 1.0, 0.0]) * d[1]
+                   - sg * np.array([math.cos(pe), 0.0, -sg * math.sin(pe)]) * d[2]
+                   + sg * R_s[:, 1] * d[0])
+            w_r = Rb @ w_s
+            r = p_r - self._gh
+            v_r = np.array([w_r[1] * r[2] - w_r[2] * r[1], w_r[2] * r[0] - w_r[0] * r[2],
+                            w_r[0] * r[1] - w_r[1] * r[0]])
+        else:
+            v_r = np.zeros(3)
+            w_r = np.zeros(3)
+        self._p_r, self._R_r, self._v_r, self._w_r = p_r, R_r, v_r, w_r
+        self._ref_lists()
+
+    def _slow_update(self, full=False):
+        """Update the slowly varying terms (every ``slow_period`` steps): Jacobian, null-space
+        projector, damping, the robot's gravity torques and the arm's gravity load, folded
+        into one affine map ``tau = G z + c`` of the fast signals ``z = [x_r - x;
+        xdot_r - xdot; q; qdot]``, so that a 1 ms step costs one 7x26 matvec.
+
+        The Jacobian, mass matrix and gravity torques come from PyBullet's functions
+        evaluated on the robot's URDF at the encoder values (the robot's own model: they
+        equal :mod:`bullet_therapy.iiwa` to 1e-14 and cost a fifth of the numpy Jacobian);
+        the estimator uses the numpy FK."""
+        c = self.cid
+        st = p.getJointStates(self.robot, self._rj, physicsClientId=c)
+        ql = [s_[0] for s_ in st]
+        z7 = [0.0] * 7
+        jl, ja = p.calculateJacobian(self.robot, iiwa.FLANGE_LINK, self._fl_com, ql, z7, z7, physicsClientId=c)
+        J = np.array(jl + ja)
+        ls = p.getLinkState(self.robot, iiwa.FLANGE_LINK, 0, 1, physicsClientId=c)
+        p_f = np.array(ls[4])
+        R_f = np.array(p.getMatrixFromQuaternion(ls[5])).reshape(3, 3)
+        self._J = J
+        JT = J.T
+        # N = I - J^T J^{+T} with J^+ = J^T (J J^T)^-1 (full row rank; slightly damped)
+        N = np.eye(7) - JT @ np.linalg.solve(J @ JT + 1e-8 * np.eye(6), J)
+        self._N = N
+        compliant = self._mode == "compliant"
+        if compliant:
+            Kd = np.zeros(6)
+            Dm = np.zeros((6, 6))
+            PN = 0.0
+        else:
+            Kd = self._Kd
+            PN = self._PN
+            if self.params.damping == "ratio":
+                M = np.array(p.calculateMassMatrix(self.robot, ql, physicsClientId=c))
+                Dm = damping_from_ratio(task_inertia(J, M), self._K, self.params.zeta)
+            else:
+                Dm = self._D_unit
+        self._Dm = Dm
+        self._g = np.array(p.calculateInverseDynamics(self.robot, ql, z7, z7, physicsClientId=c))
+        ff = self.params.arm_feedforward if not compliant else self.params.arm_feedforward_compliant
+        if ff:
+            self._tau_ff = self._arm_load_torques(J, p_f, R_f)
+        else:
+            self._tau_ff = np.zeros(7)
+        # z = [x (3); rotation error (3); v (3); w (3); q (7); qd (7); t - t_r]
+        G = np.empty((7, 27))
+        G[:, 0:3] = -JT[:, :3] * Kd[:3]
+        G[:, 3:6] = JT[:, 3:] * Kd[3:]
+        G[:, 6:12] = -JT @ Dm
+        G[:, 12:19] = -PN * N
+        G[:, 19:26] = -self._DN * N
+        self._G = G
+        self._JTK = JT * Kd
+        self._JTD = JT @ Dm
+        self._c_base = (PN * (N @ self._q_r) if PN else 0.0) + self._g + self._tau_ff
+        self._fold_reference()
+        # The first-order (Taylor) form of the same law about the encoder values q0 of this
+        # update: x(q) = x0 + J (q - q0), rotation error e_R(q) = e_R0 - J_w (q - q0),
+        # xdot = J qd, so tau = G_t [q; qd; t - t0] + c_t. Between updates (40 ms, < 0.2 deg
+        # of joint motion at therapy speeds) it differs from the exact law by O(dq^2).
+        q0 = np.array(ql)
+        self._q0 = q0
+        dt_r = self._t - self._t_r
+        twist = np.concatenate([self._v_r, self._w_r])
+        e0 = np.empty(6)
+        e0[:3] = self._p_r + self._v_r * dt_r - p_f
+        e0[3:] = np.array(_rotvec((self._R_r @ R_f.T).ravel().tolist())) + self._w_r * dt_r
+        JTK, JTD = self._JTK, self._JTD
+        Gt = np.empty((7, 15))
+        Gt[:, :7] = -JTK @ J - PN * N
+        Gt[:, 7:14] = -JTD @ J - self._DN * N
+        Gt[:, 14] = JTK @ twist
+        self._Gt = Gt
+        self._ct = JTK @ (e0 + J @ q0) + JTD @ twist + self._c_base
+        self._t0 = self._t
+        if full:
+            self._human_update()
+
+    def _human_update(self):
+        """The person's joint torques, updated every ``human_period`` steps (a 10 ms
+        zero-order hold, faster than human motor feedback): passive stiffness towards the
+        rest posture, and in compliant mode the muscles: PD towards the scripted path plus
+        their own gravity compensation. Passive (and muscle) damping is PyBullet's joint
+        damping, applied every step."""
+        c = self.cid
+        hst = p.getJointStates(self.body, self._hj, physicsClientId=c)
+        hq = [s_[0] for s_ in hst]
+        hk, hr = self._hk_l, self._hrest_l
+        tau_h = [-hk[i] * (hq[i] - hr[i]) for i in range(3)]
+        if self._mode == "compliant":
+            a = self._alpha_ref
+            av = self._alpha_ref_vel
+            ref = (math.radians(a[1]), math.radians(a[2]), math.radians(a[0]))
+            vref = (math.radians(av[1]), math.radians(av[2]), math.radians(av[0]))
+            g_h = self._human_gravity()
+            kp, kd = self._hkp_l, self._hkd_l
+            tau_h = [tau_h[i] + kp[i] * (ref[i] - hq[i]) + kd[i] * vref[i] + g_h[i] for i in range(3)]
+        self._tau_h = tau_h
+
+    def _human_gravity(self):
+        """Joint torques that hold the arm against gravity, from its links' world poses.
+
+        (Not ``p.calculateInverseDynamics``: for a fixed base it ignores the base's
+        orientation, and the thorax is turned to face the robot.) All three GH joints pass
+        through the GH centre and carry the whole arm, so tau_i = -a_i . sum m (c - gh) x g."""
+        c = self.cid
+        ls = p.getLinkStates(self.body, [_H_PE, _H_SE, _H_AR, _H_FOREARM], computeForwardKinematics=1,
+                             physicsClientId=c)
+        gh = np.array(ls[0][4])
+        T = np.zeros(3)
+        for li, m in ((2, self.human.upper_arm_kg), (3, self.human.forearm_hand_kg)):
+            r = np.array(ls[li][0]) - gh
+            T += m * np.array([r[1] * -9.81, -r[0] * -9.81, 0.0])  # r x (0, 0, -9.81) m
+        frames = [self._R_pl,
+                  np.array(p.getMatrixFromQuaternion(ls[0][5])).reshape(3, 3),
+                  np.array(p.getMatrixFromQuaternion(ls[1][5])).reshape(3, 3)]
+        return [float(-(R @ a) @ T) for R, a in zip(frames, self._h_axes)]
+
+    def _set_human_damping(self):
+        damp = self._hc + (self._hkd if self._mode == "compliant" else 0.0)
+        for j, d in zip(self._hj, damp):
+            p.changeDynamics(self.body, j, jointDamping=float(d), physicsClientId=self.cid)
+
+    def _arm_load_torques(self, J, p_f, R_f):
+        """Joint torques that carry the nominal arm's weight through the brace, at the
+        measured flange pose (the arm's gravity load, about 20 N at the start pose)."""
+        p_e = p_f + R_f @ self._off if self._has_off else p_f
+        R_e = R_f @ self._E
+        gh = self._gh
+        # the humerus frame at the GH centre has the elbow frame's orientation; its origin is
+        # the GH centre, which the robot assumes where the placement puts it
+        coms = gh + self._arm_coms @ R_e.T
+        f, m = arm_support_wrench(gh, p_e, coms, self._arm_masses)
+        r = p_e - p_f
+        m_fl = m + np.array([r[1] * f[2] - r[2] * f[1], r[2] * f[0] - r[0] * f[2], r[0] * f[1] - r[1] * f[0]])
+        return J.T @ np.concatenate([f, m_fl])
+
+    def _update_q_r(self):
+        """Null-space reference posture. Along a checked path: the joint path that
+        :meth:`check_path` validated (with its margins), interpolated at the reference, so
+        the robot stays on that branch. Elsewhere: a few IK iterations from the last q_r
+        towards the reference flange pose, with a gentle push away from the joint limits."""
+        if self._path is not None and self._mode == "therapy":
+            A, Q = self._path
+            i0 = self._path_idx
+            lo, hi = max(0, i0 - 5), min(len(A), i0 + 60)
+            d = np.max(np.abs(A[lo:hi] - self._alpha_ref), axis=1)
+            j = int(np.argmin(d)) + lo
+            if d[j - lo] < 2.0:
+                self._path_idx = j
+                # interpolate towards the neighbour on the side of the reference
+                best = Q[j]
+                for n in (j - 1, j + 1):
+                    if 0 <= n < len(A):
+                        seg = A[n] - A[j]
+                        L2 = float(seg @ seg)
+                        if L2 > 0:
+                            u = float((self._alpha_ref - A[j]) @ seg) / L2
+                            if 0.0 < u <= 1.0:
+                                best = Q[j] + u * (Q[n] - Q[j])
+                                break
+                self._q_r = best
+                return
+        self._q_r, _ = iiwa.ik(self._p_r, self._R_r, self._q_r, iters=3, nullspace_steps=1,
+                               nullspace_max_step=0.004)
+
+    # ------------------------------------------------------------------ public API
+    def check_path(self, alpha_path_deg, margin_deg=MARGIN_DEG):
+        """Check a whole task path (M, 3) for reachability with IK before anything moves.
+
+        Raises UnreachableError (a ValueError) naming the first unreachable state. Returns
+        the joint path (K, 7) rad; its start is used by the next :meth:`settle`."""
+        qs = _check_path(alpha_path_deg, self.side, self.placement, self.tie, self.L,
+                         margin_deg=margin_deg)
+        dense, _ = densify(np.atleast_2d(np.asarray(alpha_path_deg, dtype=float)))
+        self._q_path_start = qs[0]
+        self._path = (dense, qs)
+        self._path_idx = 0
+        return qs
+
+    def settle(self, alpha_deg, duration_s=1.0):
+        """Put robot and arm at ``alpha`` (robot IK, arm joints, zero velocities) and let the
+        world settle for ``duration_s`` under the current mode's control with a still
+        reference. Resets the step statistics; not logged."""
+        alpha = check_state(alpha_deg, what="settle state")
+        q = self._solve(alpha)
+        self._path_idx = 0
+        self._reset_pose(alpha, q)
+        self._init_state(alpha, q)
+        if self._mode == "hold":
+            self._hold_here()
+        for _ in range(int(round(duration_s / DT))):
+            self.step(alpha, (0.0, 0.0, 0.0))
+        self._stats_reset()
+
+    def set_mode(self, mode):
+        """``"therapy"`` | ``"compliant"`` | ``"hold"``."""
+        if mode not in MODES:
+            raise ValueError(f"mode: expected one of {MODES}, got {mode!r}")
+        self._mode = mode
+        if mode == "hold":
+            self._hold_here()
+        elif mode == "compliant":
+            # the person's own path starts where the arm is
+            self._alpha_ref = self.ground_truth()
+            self._alpha_ref_vel = np.zeros(3)
+        else:
+            self._set_reference(self._alpha_ref, np.zeros(3))
+        self._set_human_damping()
+        self._slow_update(full=True)
+
+    @property
+    def mode(self):
+        return self._mode
+
+    def _hold_here(self):
+        q, _ = self._robot_state()
+        self._p_r, self._R_r = iiwa.fk(q)
+        self._v_r = np.zeros(3)
+        self._w_r = np.zeros(3)
+        self._ref_lists()
+        if hasattr(self, "_Gt"):
+            self._slow_update()
+
+    def _ref_lists(self):
+        self._qr_quat = _quat_from_matrix(self._R_r.tolist())
+        self._t_r = self._t
+        if hasattr(self, "_G"):
+            self._fold_reference()
+
+    def _fold_reference(self):
+        """Fold the reference pose and twist into the affine map: ``c = c_base +
+        J^T (K [p_r; 0] + D [v_r; w_r])`` and the last column of G, ``J^T K [v_r; w_r]``,
+        multiplies the time since the reference was mapped."""
+        twist = np.concatenate([self._v_r, self._w_r])
+        self._G[:, 26] = self._JTK @ twist
+        self._c = self._c_base + self._JTK[:, :3] @ self._p_r + self._JTD @ twist
+
+    def step(self, alpha_ref_deg, alpha_ref_vel_deg_s=(0.0, 0.0, 0.0)):
+        """Advance the world by one 1 ms step.
+
+        Therapy: the robot's reference; compliant: the person's own scripted path (their
+        muscles follow it; the robot only estimates); hold: ignored.
+
+        The reference is mapped to the flange and the slowly varying terms are updated every
+        ``slow_period`` steps (40 ms; see :meth:`_slow_update`); in between the reference
+        pose moves on with its exact twist.
+        """
+        c = self.cid
+        P = self.params
+        k = self._k
+        prof = self._prof
+        if prof is not None:
+            t0 = _perf()
+        # --- slow terms: every slow_period steps the reference mapping, the null-space
+        # reference and the slowly varying terms; the person's torques in between
+        if k % P.slow_period == 0:
+            if self._mode == "therapy":
+                self._set_reference(alpha_ref_deg, alpha_ref_vel_deg_s)
+            elif self._mode == "compliant":
+                self._alpha_ref = np.asarray(alpha_ref_deg, float)
+                self._alpha_ref_vel = np.asarray(alpha_ref_vel_deg_s, float)
+            if k % P.ik_period == 0:
+                if self._mode == "compliant":
+                    self._q_r = self._robot_state()[0]
+                else:
+                    self._update_q_r()
+            self._slow_update()
+        elif k % P.human_period == P.human_period // 2:
+            self._human_update()
+        taylor = self._taylor
+        if prof is not None:
+            t1 = _perf()
+            prof[0] += t1 - t0
+        # --- robot: read encoders (and the flange state), impedance law, send torques
+        st = p.getJointStates(self.robot, self._rj, physicsClientId=c)
+        qd_l = [s_[1] for s_ in st]
+        if taylor:
+            zf = [s_[0] for s_ in st]
+            zf += qd_l
+            zf.append(self._t - self._t0)
+            tau = self._Gt @ np.array(zf)
+            tau += self._ct
+        else:
+            ls = p.getLinkState(self.robot, 7, 1, 1, physicsClientId=c)
+            x, y, z = ls[4]  # link frame = flange (its COM is at its origin)
+            bx, by, bz, bw = ls[5]
+            ax, ay, az, aw = self._qr_quat
+            # q_err = q_ref * conj(q): the rotation R_r R^T, as a rotation vector
+            ew = aw * bw + ax * bx + ay * by + az * bz
+            ex = -aw * bx + ax * bw - ay * bz + az * by
+            ey = -aw * by + ax * bz + ay * bw - az * bx
+            ez = -aw * bz - ax * by + ay * bx + az * bw
+            if ew < 0.0:
+                ew, ex, ey, ez = -ew, -ex, -ey, -ez
+            sn = math.sqrt(ex * ex + ey * ey + ez * ez)
+            f = 2.0 * math.atan2(sn, ew) / sn if sn > 1e-12 else 2.0
+            zf = [x, y, z, f * ex, f * ey, f * ez]
+            zf += ls[6]
+            zf += ls[7]
+            zf += [s_[0] for s_ in st]
+            zf += qd_l
+            zf.append(self._t - self._t_r)
+            tau = self._G @ np.array(zf)
+            tau += self._c
+        if max(map(abs, qd_l)) > self._vel_check:
+            tau += velocity_limit_torque(np.array(qd_l), P.velocity_limit_gain, P.velocity_limit_fraction)
+        lim = iiwa.TORQUE_LIMITS_NM
+        np.minimum(tau, lim, out=tau)
+        np.maximum(tau, self._neg_lim, out=tau)
+        d = tau - self._tau
+        self._tau_rate_sq += d * d
+        self._tau = tau
+        p.setJointMotorControlArray(self.robot, self._rj, p.TORQUE_CONTROL, forces=tau.tolist(),
+                                    physicsClientId=c)
+        # --- the person (torques of the last human update; damping is PyBullet's)
+        p.setJointMotorControlArray(self.body, self._hj, p.TORQUE_CONTROL, forces=self._tau_h,
+                                    physicsClientId=c)
+        if prof is not None:
+            t2 = _perf()
+            prof[1] += t2 - t1
+        p.stepSimulation(physicsClientId=c)
+        if prof is not None:
+            prof[2] += _perf() - t2
+            prof[3] += 1
+        # --- bookkeeping
+        self._k = k + 1
+        self._t += DT
+        self._n += 1
+        if self._k % 10 == 0:
+            qv = np.array([s_[0] for s_ in st])
+            m = float(np.min(iiwa.JOINT_LIMITS - np.abs(qv)))
+            self._min_margin = min(self._min_margin, math.degrees(m))
+            self._max_vel_ratio = max(self._max_vel_ratio, float(np.max(np.abs(qd_l) / iiwa.VELOCITY_LIMITS)))
+            if np.any(np.abs(tau) >= lim):
+                self._n_saturated += 1
+
+    def joint_positions(self):
+        """Robot joint encoder values (rad)."""
+        return self._robot_state()[0]
+
+    def estimate(self):
+        """Estimated shoulder state [AR, PE, SE] deg: robot encoders -> own FK
+        (:func:`bullet_therapy.iiwa.fk`) -> brace tie -> shoulder frame (GH centre where the
+        placement puts it) -> :func:`bullet_therapy.shoulder.shoulder_state`."""
+        q, _ = self._robot_state()
+        p_f, R_f = iiwa.fk(q)
+        p_e = p_f + R_f @ self._off if self._has_off else p_f
+        R_e = R_f @ self._E
+        RT = self._R_pl_T
+        a = shoulder_state(RT @ (p_e - self._gh), RT @ R_e, self.side, previous=self._alpha_prev)
+        self._alpha_prev = a
+        return a
+
+    def ground_truth(self):
+        """The simulated arm's joint values [AR, PE, SE] deg (the true shoulder state)."""
+        hst = p.getJointStates(self.body, self._hj, physicsClientId=self.cid)
+        pe, se, ar = (math.degrees(s[0]) for s in hst)
+        return np.array([ar, pe, se])
+
+    def brace_error(self):
+        """How far the brace constraint is from rigid: (position mm, angle deg) between the
+        flange's elbow frame and the arm's elbow frame."""
+        ls = p.getLinkState(self.robot, iiwa.FLANGE_LINK, computeForwardKinematics=1, physicsClientId=self.cid)
+        R_f = np.array(p.getMatrixFromQuaternion(ls[5])).reshape(3, 3)
+        p_e, R_e = self.tie.elbow_from_ee(np.array(ls[4]), R_f)
+        hs = p.getLinkState(self.body, _H_FOREARM, computeForwardKinematics=1, physicsClientId=self.cid)
+        R_h = np.array(p.getMatrixFromQuaternion(hs[5])).reshape(3, 3)
+        p_h = np.array(hs[4]) + R_h @ np.array([0.0, -self.human.brace_offset_m, 0.0])
+        ang = math.degrees(np.linalg.norm(iiwa.rotvec_from_matrix(R_e @ R_h.T)))
+        return float(np.linalg.norm(p_e - p_h) * 1000.0), ang
+
+    def status(self):
+        """A snapshot: mode, gains, last torques, reference, estimate, truth, errors and the
+        statistics since the last settle (torque-rate RMS, joint margin, velocity use)."""
+        est = self.estimate()
+        true = self.ground_truth()
+        n = max(self._n, 1)
+        return {
+            "mode": self._mode,
+            "t_s": self._t,
+            "stiffness": (0.0, 0.0) if self._mode == "compliant" else (self.params.k_translation, self.params.k_rotation),
+            "damping": self.params.damping,
+            "tau_nm": self._tau.copy(),
+            "tau_human_nm": np.array(self._tau_h),
+            "alpha_ref_deg": self._alpha_ref.copy(),
+            "alpha_hat_deg": est,
+            "alpha_true_deg": true,
+            "tracking_error_deg": self._alpha_ref - true,
+            "estimation_error_deg": est - true,
+            "tau_rate_rms_nm_s": np.sqrt(self._tau_rate_sq / n) / DT,
+            "min_joint_margin_deg": self._min_margin,
+            "max_velocity_fraction": self._max_vel_ratio,
+            "saturated_samples": self._n_saturated,  # 10 ms samples with a torque at its limit
+            "steps": self._n,
+        }
+
+    def close(self):
+        if not self._closed:
+            try:
+                p.disconnect(physicsClientId=self.cid)
+            except p.error:  # pragma: no cover
+                pass
+            if self._tmpdir is not None:
+                self._tmpdir.cleanup()
+            self._closed = True
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def __del__(self):  # pragma: no cover - best effort
+        try:
+            self.close()
+        except Exception:
+            pass
+
+
+def _ik_restarts(p_f, R_f, seed=0, restarts=24):
+    """Distinct IK solutions of a flange pose, best joint margin first."""
+    rng = np.random.default_rng(seed)
+    from .reachability import _seeds
+    found = []
+    for q0 in _seeds(rng, restarts):
+        q, err = iiwa.ik(p_f, R_f, q0, iters=300)
+        if err >= 1e-5:
+            continue
+        q, err = iiwa.ik(p_f, R_f, q, iters=600, nullspace_steps=150)
+        if err < 1e-5 and all(np.max(np.abs(q - f[0])) > np.radians(10) for f in found):
+            found.append((q, iiwa.joint_margin_deg(q)))
+    found.sort(key=lambda f: -f[1])
+    return found
