@@ -1,0 +1,111 @@
+"""The imperative shell of a trial: command-line options -> world, input, loop -> file, summary.
+
+Kept apart from `cli` (argument parsing) and `session` (the loop) so that the GUI can build a
+trial from the same options.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from pathlib import Path
+
+from .beeps import render_track, write_wav
+from .cli import EXIT_OK, UsageError
+from .inputs import SimInput
+from .progress import ProgressBar
+from .session import SessionConfig, TrialLoop
+from .session_file import write_new_session
+from .tasks import load_task
+
+
+def _not_yet(option, issue):
+    raise UsageError(f"bullet-therapy: {option} is not built yet in this version ({issue})")
+
+
+def resolve_audio(choice):
+    """The audio backend actually used for ``--audio CHOICE``; says why on stderr if it differs."""
+    if choice in ("wav", "none"):
+        return choice
+    if choice == "auto":
+        print("audio: no live sound backend in this version: beeps are scheduled and logged "
+              "only (use --audio wav for a track)", file=sys.stderr)
+        return "none"
+    _not_yet(f"--audio {choice}", "the audio issue")
+
+
+def build_trial(args):
+    """A ready-to-begin `TrialLoop` for the parsed trial options."""
+    task = load_task(args.task)
+    if args.input != "sim":
+        _not_yet(f"--input {args.input}", "the input-device issue")
+    if args.rom is not None:
+        _not_yet("--rom", "the safety issue")
+    if args.discomfort_stop is not None:
+        _not_yet("--discomfort-stop", "the safety issue")
+    mode = "therapy" if task.has_reference else "compliant"
+    if args.duration is not None and task.has_reference:
+        raise UsageError("bullet-therapy: --duration is for free mode; a task runs its own path")
+    config = SessionConfig(participant=args.participant, run=args.run, side=args.side,
+                           seed=args.seed, input=args.input, audio=args.audio, t_s=args.t_s,
+                           operator=args.operator, notes=args.notes, duration_s=args.duration,
+                           mode=mode)
+    from .world import TherapyWorld  # PyBullet is heavy: imported only when a trial runs
+
+    world = TherapyWorld(side=args.side, gui=args.pybullet_gui, seed=args.seed)
+    source = SimInput(seed=args.seed)
+    return TrialLoop(task, world, source, config)
+
+
+def save_trial(loop, out_dir):
+    """Write the session file (and the WAV track for ``--audio wav``); returns the path."""
+    arrays, metadata = loop.result()
+    cfg = loop.config
+    path = write_new_session(out_dir, cfg.participant, loop.task.label, arrays, metadata, run=cfg.run)
+    if cfg.audio == "wav":
+        duration = float(arrays["t"][-1]) if len(arrays["t"]) else 0.0
+        write_wav(path.with_suffix(".wav"), render_track(arrays["beep_onsets"], duration))
+    return path, arrays
+
+
+def run_trial(args):
+    if not args.headless:
+        raise UsageError("bullet-therapy trial: only --headless is built in this version "
+                         "(the trial window comes with the GUI)")
+    loop = build_trial(args)
+    realtime = args.realtime or args.pybullet_gui
+    try:
+        loop.begin()
+        loop.config.audio = resolve_audio(args.audio)   # after the path check: one line for a refusal
+        bar = ProgressBar(f"task {loop.task.label}", loop.duration_s, " s")
+        wall0 = time.perf_counter()
+        step = max(1, int(round(0.1 / loop.config.t_s)))
+        while not loop.done:
+            loop.advance(step)
+            if realtime:
+                ahead = loop.t - (time.perf_counter() - wall0)
+                if ahead > 0:
+                    time.sleep(ahead)
+            bar.update(min(loop.t, loop.duration_s))
+        bar.close()
+        wall = time.perf_counter() - wall0
+    finally:
+        loop.world.close()
+    path, arrays = save_trial(loop, args.out)
+    sim_s = float(arrays["t"][-1]) if len(arrays["t"]) else 0.0
+    print(f"{path}  duration {sim_s:.1f} s  intensity_score {float(arrays['intensity_score']):.3f}  "
+          f"map_score {float(arrays['map_score']):.3f}  real-time factor {sim_s / max(wall, 1e-9):.1f}x")
+    return EXIT_OK
+
+
+def run_gui(args):
+    if not os.environ.get("DISPLAY") and sys.platform.startswith("linux"):
+        print("bullet-therapy: no display (DISPLAY is not set): running a headless demo trial "
+              "instead", file=sys.stderr)
+    else:
+        print("bullet-therapy: the operator GUI is not built yet in this version: running a "
+              "headless demo trial instead", file=sys.stderr)
+    args.headless = True
+    Path(args.out).mkdir(parents=True, exist_ok=True)
+    return run_trial(args)

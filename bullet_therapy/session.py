@@ -1,0 +1,218 @@
+"""The session loop: one trial, shared by the headless runner and the GUI.
+
+Physics runs at 1 kHz; every ``t_s`` (default 0.01 s) the loop samples the estimated and true
+shoulder state and the participant's input, draws the input into the map (paper eqs. 2-4),
+looks up the reference intensity at the estimate, drives the beep schedule (eq. 8) and logs
+everything of DESIGN.md section 3. `advance` is the whole interface a driver needs: the
+headless runner calls it in a loop, the GUI calls it from Tk's ``after()`` with the wall
+time that has passed.
+
+The loop owns no device and no window: the world (PyBullet), the input source and the audio
+sink are handed in, so that what the tests run is what the operator runs.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+
+import numpy as np
+
+from . import __version__
+from .beeps import BeepScheduler
+from .discomfort_map import DiscomfortMap
+from .metrics import SUPPORT_THRESHOLD, intensity_score, map_score
+from .reachability import UnreachableError
+
+PHYSICS_DT = 0.001
+
+
+@dataclass
+class SessionConfig:
+    """What a trial is run with; all of it lands in the file's metadata."""
+
+    participant: str = "01"
+    run: int | None = None
+    side: str = "left"
+    seed: int = 0
+    input: str = "sim"
+    audio: str = "none"
+    t_s: float = 0.01
+    resolution_deg: float = 4.0
+    widths_deg: tuple = (60.0, 25.0, 25.0)
+    support_threshold: float = SUPPORT_THRESHOLD
+    operator: str = ""
+    notes: str = ""
+    duration_s: float | None = None
+    mode: str = "therapy"
+    extra: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        n = self.t_s / PHYSICS_DT
+        if not (self.t_s > 0 and abs(n - round(n)) < 1e-9 and round(n) >= 1):
+            raise ValueError(f"t_s: must be a positive multiple of the 1 ms physics step, got {self.t_s!r}")
+        if self.mode not in ("therapy", "compliant"):
+            raise ValueError(f"mode: expected 'therapy' or 'compliant', got {self.mode!r}")
+
+
+class _Log:
+    """Growable column store: amortised O(1) appends, one numpy array a quantity."""
+
+    def __init__(self, capacity, columns):
+        self.n = 0
+        self._data = {k: np.full((capacity,) + shape, np.nan) for k, shape in columns.items()}
+
+    def append(self, **values):
+        if self.n == len(next(iter(self._data.values()))):
+            for k, a in self._data.items():
+                grown = np.full((2 * len(a),) + a.shape[1:], np.nan)
+                grown[: self.n] = a[: self.n]
+                self._data[k] = grown
+        for k, v in values.items():
+            self._data[k][self.n] = v
+        self.n += 1
+
+    def __getitem__(self, key):
+        return self._data[key][: self.n]
+
+
+class TrialLoop:
+    """One trial. Build it, call `begin`, then `advance` until `done`, then `result`.
+
+    ``world`` follows the `bullet_therapy.world.TherapyWorld` interface (check_path, settle,
+    set_mode, step, estimate, ground_truth); ``source`` gives the input (see
+    `bullet_therapy.inputs`); ``audio``, if given, is told each beep onset as it is scheduled.
+    """
+
+    def __init__(self, task, world, source, config=None, audio=None, clock=None):
+        self.task = task
+        self.world = world
+        self.source = source
+        self.config = config or SessionConfig()
+        self.audio = audio
+        self._clock = clock
+        cfg = self.config
+        self.n_sub = int(round(cfg.t_s / PHYSICS_DT))
+        self.duration_s = cfg.duration_s if cfg.duration_s is not None else task.duration_s
+        if not (self.duration_s > 0):
+            raise ValueError(f"duration: a trial needs a positive length, got {self.duration_s!r}")
+        self.n_total = int(math.floor(self.duration_s / cfg.t_s + 1e-9)) + 1
+        self.map = DiscomfortMap(cfg.resolution_deg, cfg.widths_deg)
+        self.reference = task.reference_map(cfg.resolution_deg, cfg.widths_deg)
+        self.beeps = BeepScheduler()
+        self.events = []
+        self.k = 0                     # samples logged so far
+        self.started_at = None
+        self._log = _Log(self.n_total, {"t": (), "alpha_hat_deg": (3,), "alpha_true_deg": (3,),
+                                        "alpha_ref_deg": (3,), "intensity": (),
+                                        "reference_intensity": ()})
+        self.last = {}
+
+    # -- driving ------------------------------------------------------------------------
+    @property
+    def t(self):
+        """Session time of the next sample, s."""
+        return self.k * self.config.t_s
+
+    @property
+    def done(self):
+        return self.k >= self.n_total
+
+    def begin(self):
+        """Check the path, settle robot and arm at the start pose (not logged), log t = 0."""
+        try:
+            self.world.check_path(self.task.path())
+        except UnreachableError as e:
+            raise UnreachableError(f"{self.task.source}: waypoints_deg: {e}", e.index,
+                                   e.state_deg, e.margin_deg) from None
+        self.world.settle(self.task.start_deg)
+        self.world.set_mode(self.config.mode)
+        self.started_at = datetime.now(timezone.utc).isoformat(timespec="seconds")
+        self._sample(self.task.alpha_ref(0.0))
+
+    def advance(self, n_samples=1):
+        """Run up to ``n_samples`` samples (each ``t_s`` of physics); returns samples run."""
+        ran = 0
+        task, world, dt = self.task, self.world, PHYSICS_DT
+        while ran < n_samples and not self.done:
+            t0 = (self.k - 1) * self.config.t_s
+            refs, rates = task.reference(t0 + dt * np.arange(1, self.n_sub + 1))
+            for j in range(self.n_sub):
+                world.step(refs[j], rates[j])
+            self._sample(refs[-1])
+            ran += 1
+        return ran
+
+    def run(self, progress=None):
+        """Run to the end (headless); ``progress(fraction)`` is called now and then."""
+        step = max(1, self.n_total // 200)
+        while not self.done:
+            self.advance(step)
+            if progress is not None:
+                progress(self.k / self.n_total)
+
+    def event(self, kind, detail=""):
+        """Log an event (``{t, kind, detail}``) at the time of the sample being taken."""
+        self.events.append({"t": round(self.k * self.config.t_s, 6),
+                            "kind": str(kind), "detail": str(detail)})
+
+    def _sample(self, alpha_ref):
+        t = self.k * self.config.t_s
+        alpha_hat = self.world.estimate()
+        alpha_true = self.world.ground_truth()
+        i_ref = float(self.task.reference_intensity(alpha_hat, self.config.resolution_deg))
+        onsets = self.beeps.step(t, i_ref)
+        if onsets and self.audio is not None:
+            self.audio.schedule(onsets, self.beeps.next_onset)
+        self.source.observe(t, i_ref, onsets)
+        i = self.source.read(t)
+        for kind, detail in self.source.poll_events():
+            self.event(kind, detail)
+        if i == i:   # not NaN: a faulted input draws nothing
+            self.map.update(alpha_hat, i)
+        self._log.append(t=t, alpha_hat_deg=alpha_hat, alpha_true_deg=alpha_true,
+                         alpha_ref_deg=alpha_ref, intensity=i, reference_intensity=i_ref)
+        self.last = {"t": t, "alpha_hat": alpha_hat, "alpha_true": alpha_true,
+                     "alpha_ref": alpha_ref, "intensity": i, "reference_intensity": i_ref}
+        self.k += 1
+
+    # -- results ------------------------------------------------------------------------
+    def result(self):
+        """``(arrays, metadata)`` of DESIGN.md section 3 for what has been logged so far."""
+        cfg, log = self.config, self._log
+        ar, pe, se = self.map.axes
+        ref_i = log["reference_intensity"]
+        arrays = {
+            "ar_deg": ar, "pe_deg": pe, "se_deg": se,
+            "map": self.map.values.copy(),
+            "reference_map": self.reference.values.copy(),
+            "t": log["t"].copy(),
+            "alpha_hat_deg": log["alpha_hat_deg"].copy(),
+            "alpha_true_deg": log["alpha_true_deg"].copy(),
+            "alpha_ref_deg": log["alpha_ref_deg"].copy(),
+            "intensity": log["intensity"].copy(),
+            "reference_intensity": ref_i.copy(),
+            "beep_onsets": np.asarray(self.beeps.onsets, dtype=float),
+        }
+        if self.task.has_reference:
+            arrays["intensity_score"] = np.float64(intensity_score(ref_i, log["intensity"]))
+            arrays["map_score"] = np.float64(map_score(arrays["map"], arrays["reference_map"],
+                                                       cfg.support_threshold))
+        else:
+            arrays["intensity_score"] = np.float64(np.nan)
+            arrays["map_score"] = np.float64(np.nan)
+        metadata = {
+            "participant": str(cfg.participant), "task": self.task.label,
+            "run": cfg.run if cfg.run is not None else 0, "side": cfg.side, "seed": int(cfg.seed),
+            "input": cfg.input, "audio": cfg.audio, "widths_deg": list(cfg.widths_deg),
+            "operator": cfg.operator, "notes": cfg.notes, "t_s": cfg.t_s,
+            "support_threshold": cfg.support_threshold, "delay_compensation_s": 0.0,
+            "version": __version__, "started_at": self.started_at or "",
+            "events": list(self.events),
+            "mode": cfg.mode, "resolution_deg": cfg.resolution_deg,
+            "task_name": self.task.name, "task_source": self.task.source,
+            "duration_s": self.duration_s,
+            **cfg.extra,
+        }
+        return arrays, metadata

@@ -1,0 +1,126 @@
+"""Whole headless trials in the real PyBullet world, checked through their session files."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bullet_therapy.beeps import schedule_onsets
+from bullet_therapy.inputs import SimInput
+from bullet_therapy.metrics import intensity_score, map_score
+from bullet_therapy.session import SessionConfig, TrialLoop
+from bullet_therapy.session_file import read_session
+from bullet_therapy.tasks import Task, load_task
+from bullet_therapy.world import TherapyWorld
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def dense_rebuild(alpha, intensity, axes, widths=(60.0, 25.0, 25.0)):
+    """Eqs. 2-4 evaluated the slow way on every cell, sample by sample."""
+    A, P, S = np.meshgrid(*axes, indexing="ij")
+    out = np.zeros(A.shape)
+    for a, i in zip(alpha, intensity):
+        if not np.isfinite(i) or i == 0:
+            continue
+        sig = i * np.asarray(widths) / 4
+        f = i * np.exp(-0.5 * (((A - a[0]) / sig[0]) ** 2 + ((P - a[1]) / sig[1]) ** 2
+                               + ((S - a[2]) / sig[2]) ** 2))
+        np.maximum(out, f, out=out)
+    return out
+
+
+@pytest.fixture(scope="module")
+def trial_a(tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs")
+    r = subprocess.run([sys.executable, str(ROOT / "run_app.py"), "trial", "--headless", "--task", "A",
+                        "--input", "sim", "--seed", "0", "--out", str(out), "--audio", "wav"],
+                       capture_output=True, text=True, timeout=600, cwd=ROOT,
+                       env={k: v for k, v in os.environ.items() if k != "DISPLAY"})
+    return r, out
+
+
+def test_headless_trial_prints_one_clean_line_and_writes_the_file(trial_a):
+    r, out = trial_a
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.strip().splitlines()
+    assert len(lines) == 1, r.stdout          # no PyBullet banner on stdout
+    line = lines[0]
+    path = out / "sub-01_task-A_run-1.npz"
+    assert line.startswith(str(path))
+    for word in ("duration", "intensity_score", "map_score", "real-time factor"):
+        assert word in line
+    assert "[" in r.stderr and "100%" in r.stderr       # the progress bar
+    assert (out / "sub-01_task-A_run-1.wav").exists()
+
+
+def test_trial_file_is_self_consistent(trial_a):
+    _, out = trial_a
+    s = read_session(out / "sub-01_task-A_run-1.npz")
+    task = load_task("A")
+    n = s.n_samples
+    assert n == int(round(task.duration_s / 0.01)) + 1
+    np.testing.assert_allclose(s.t, np.arange(n) * 0.01, atol=1e-9)
+    # The map is the logged samples drawn with eqs. 2-4 (checked the slow, dense way).
+    dense = dense_rebuild(s.alpha_hat_deg, s.intensity, (s.ar_deg, s.pe_deg, s.se_deg))
+    assert np.max(np.abs(dense - s.map)) < 1e-3
+    assert s.map.max() > 0.3                       # the participant did press
+    # The reference intensity is the reference map at the *estimated* state.
+    np.testing.assert_allclose(s.reference_intensity, task.reference_intensity(s.alpha_hat_deg), atol=1e-12)
+    # The beeps follow the law on the logged reference.
+    np.testing.assert_allclose(s.beep_onsets, schedule_onsets(s.t, s.reference_intensity), atol=1e-9)
+    # The stored scores are the scores of the stored data.
+    assert float(s.intensity_score) == pytest.approx(intensity_score(s.reference_intensity, s.intensity))
+    assert float(s.map_score) == pytest.approx(map_score(s.map, s.reference_map, 0.01))
+    assert 0 < float(s.intensity_score) < 0.5 and 0 < float(s.map_score) < 0.6
+    # The robot followed the path, and the estimate is the truth within half a degree.
+    assert np.sqrt(np.mean((s.alpha_hat_deg - s.alpha_true_deg) ** 2, axis=0)).max() < 0.5
+    assert np.sqrt(np.mean((s.alpha_ref_deg[:, 1:] - s.alpha_true_deg[:, 1:]) ** 2, axis=0)).max() < 3.0
+    np.testing.assert_allclose(s.alpha_ref_deg, task.alpha_ref(s.t), atol=1e-9)
+    assert s.metadata["participant"] == "01" and s.metadata["task"] == "A" and s.metadata["run"] == 1
+
+
+def test_second_run_never_overwrites(trial_a, tmp_path):
+    _, out = trial_a
+    short = tmp_path / "short.json"
+    short.write_text('{"name": "A", "start_deg": [0,0,90], "waypoints_deg": [[0,5,90]], '
+                     '"speed_deg_s": 5, "clouds": [{"center_deg": [0,3,90], "intensity": 0.5}]}')
+    r = subprocess.run([sys.executable, str(ROOT / "run_app.py"), "trial", "--headless", "--task", str(short),
+                        "--out", str(out), "--audio", "none"], capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    assert (out / "sub-01_task-A_run-2.npz").exists() and (out / "sub-01_task-A_run-1.npz").exists()
+
+
+def test_free_mode_compliant_trial_has_nan_reference(tmp_path):
+    task = load_task("free")
+    world = TherapyWorld(side="left")
+    try:
+        loop = TrialLoop(task, world, SimInput(seed=1), SessionConfig(mode="compliant", duration_s=8.0))
+        loop.begin()
+        loop.run()
+    finally:
+        world.close()
+    arrays, meta = loop.result()
+    assert np.all(np.isnan(arrays["reference_intensity"]))
+    assert np.all(arrays["reference_map"] == 0)
+    assert np.isnan(arrays["intensity_score"]) and np.isnan(arrays["map_score"])
+    assert len(arrays["beep_onsets"]) == 6        # 0, 1.6, ..., 8.0: silence is a 1.6 s cycle
+    # The person moved their own arm; the robot, compliant, only estimated it.
+    err = arrays["alpha_hat_deg"] - arrays["alpha_true_deg"]
+    assert np.sqrt(np.mean(err ** 2, axis=0)).max() < 0.5
+    assert np.ptp(arrays["alpha_true_deg"][:, 1]) > 20
+
+
+def test_unreachable_task_is_refused_before_anything_moves(tmp_path):
+    far = Task("far", [0, 0, 90], [[0, 150, 20]], 5.0)
+    world = TherapyWorld(side="left")
+    try:
+        loop = TrialLoop(far, world, SimInput(), SessionConfig())
+        with pytest.raises(ValueError, match="reach"):
+            loop.begin()
+        assert loop.k == 0
+    finally:
+        world.close()
