@@ -44,8 +44,10 @@ def build_trial(args):
         _not_yet("--rom", "the safety issue")
     if args.discomfort_stop is not None:
         _not_yet("--discomfort-stop", "the safety issue")
-    mode = "therapy" if task.has_reference else "compliant"
-    if args.duration is not None and task.has_reference:
+    # A reference task moves the arm; free mode lets the person move it (the compliant
+    # functionality test); familiarisation holds the start pose while the participant listens.
+    mode = "hold" if task.familiarisation else "therapy" if task.has_reference else "compliant"
+    if args.duration is not None and (task.has_reference or task.familiarisation):
         raise UsageError("bullet-therapy: --duration is for free mode; a task runs its own path")
     config = SessionConfig(participant=args.participant, run=args.run, side=args.side,
                            seed=args.seed, input=args.input, audio=args.audio, t_s=args.t_s,

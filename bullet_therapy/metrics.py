@@ -90,3 +90,29 @@ def mean_std(values):
     if len(v) == 0:
         return float("nan"), float("nan")
     return float(np.mean(v)), float(np.std(v, ddof=1)) if len(v) > 1 else float("nan")
+
+
+def familiarisation_summary(t, level, press, explore_s, level_s, levels):
+    """How a participant's presses relate to the beep rate, from a familiarisation trial.
+
+    ``level`` is the level played at each sample (NaN while exploring). Returns a dict:
+    ``delay_s`` (`response_delay` over the played levels), ``pressed`` (the median press over
+    the second half of each level's block, where the press has settled), and ``gain`` (the
+    least-squares slope through the origin of pressed against played: 1 is a perfect match,
+    the paper's participants pressed less than they heard).
+    """
+    t = np.asarray(t, dtype=float)
+    level = np.asarray(level, dtype=float)
+    press = np.asarray(press, dtype=float)
+    playing = np.isfinite(level)
+    delay = response_delay(t[playing], level[playing], press[playing]) if playing.sum() > 2 else float("nan")
+    pressed = []
+    for k in range(len(levels)):
+        start = explore_s + k * level_s
+        block = (t >= start + 0.5 * level_s) & (t < start + level_s) & np.isfinite(press)
+        pressed.append(float(np.median(press[block])) if block.any() else float("nan"))
+    lv, pr = np.asarray(levels, dtype=float), np.asarray(pressed)
+    ok = np.isfinite(pr)
+    denom = float(np.sum(lv[ok] ** 2))
+    gain = float(np.sum(lv[ok] * pr[ok]) / denom) if denom > 0 else float("nan")
+    return {"delay_s": delay, "gain": gain, "levels": [float(v) for v in levels], "pressed": pressed}

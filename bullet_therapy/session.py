@@ -22,7 +22,7 @@ import numpy as np
 from . import __version__
 from .beeps import BeepScheduler
 from .discomfort_map import DiscomfortMap
-from .metrics import SUPPORT_THRESHOLD, intensity_score, map_score
+from .metrics import SUPPORT_THRESHOLD, familiarisation_summary, intensity_score, map_score
 from .reachability import UnreachableError
 
 PHYSICS_DT = 0.001
@@ -52,8 +52,8 @@ class SessionConfig:
         n = self.t_s / PHYSICS_DT
         if not (self.t_s > 0 and abs(n - round(n)) < 1e-9 and round(n) >= 1):
             raise ValueError(f"t_s: must be a positive multiple of the 1 ms physics step, got {self.t_s!r}")
-        if self.mode not in ("therapy", "compliant"):
-            raise ValueError(f"mode: expected 'therapy' or 'compliant', got {self.mode!r}")
+        if self.mode not in ("therapy", "compliant", "hold"):
+            raise ValueError(f"mode: expected 'therapy', 'compliant' or 'hold', got {self.mode!r}")
 
 
 class _Log:
@@ -108,6 +108,7 @@ class TrialLoop:
                                         "alpha_ref_deg": (3,), "intensity": (),
                                         "reference_intensity": ()})
         self.last = {}
+        self._last_input = 0.0
 
     # -- driving ------------------------------------------------------------------------
     @property
@@ -161,8 +162,15 @@ class TrialLoop:
         t = self.k * self.config.t_s
         alpha_hat = self.world.estimate()
         alpha_true = self.world.ground_truth()
-        i_ref = float(self.task.reference_intensity(alpha_hat, self.config.resolution_deg))
-        onsets = self.beeps.step(t, i_ref)
+        fam = self.task.familiarisation
+        if fam is None:
+            i_ref = i_beep = float(self.task.reference_intensity(alpha_hat, self.config.resolution_deg))
+        else:
+            # Familiarisation: a played level, or (exploring) the participant's own last press,
+            # so that they hear the beep rate their press corresponds to.
+            i_ref = float(fam.level(t))
+            i_beep = i_ref if i_ref == i_ref else self._last_input
+        onsets = self.beeps.step(t, i_beep)
         if onsets and self.audio is not None:
             self.audio.schedule(onsets, self.beeps.next_onset)
         self.source.observe(t, i_ref, onsets)
@@ -171,6 +179,7 @@ class TrialLoop:
             self.event(kind, detail)
         if i == i:   # not NaN: a faulted input draws nothing
             self.map.update(alpha_hat, i)
+            self._last_input = i
         self._log.append(t=t, alpha_hat_deg=alpha_hat, alpha_true_deg=alpha_true,
                          alpha_ref_deg=alpha_ref, intensity=i, reference_intensity=i_ref)
         self.last = {"t": t, "alpha_hat": alpha_hat, "alpha_true": alpha_true,
@@ -181,6 +190,7 @@ class TrialLoop:
     def result(self):
         """``(arrays, metadata)`` of DESIGN.md section 3 for what has been logged so far."""
         cfg, log = self.config, self._log
+        fam = self.task.familiarisation
         ar, pe, se = self.map.axes
         ref_i = log["reference_intensity"]
         arrays = {
@@ -195,13 +205,12 @@ class TrialLoop:
             "reference_intensity": ref_i.copy(),
             "beep_onsets": np.asarray(self.beeps.onsets, dtype=float),
         }
-        if self.task.has_reference:
-            arrays["intensity_score"] = np.float64(intensity_score(ref_i, log["intensity"]))
-            arrays["map_score"] = np.float64(map_score(arrays["map"], arrays["reference_map"],
-                                                       cfg.support_threshold))
-        else:
-            arrays["intensity_score"] = np.float64(np.nan)
-            arrays["map_score"] = np.float64(np.nan)
+        # Familiarisation has played levels to score against, but no reference map.
+        arrays["intensity_score"] = np.float64(
+            intensity_score(ref_i, log["intensity"]) if self.task.has_reference or fam else np.nan)
+        arrays["map_score"] = np.float64(
+            map_score(arrays["map"], arrays["reference_map"], cfg.support_threshold)
+            if self.task.has_reference else np.nan)
         metadata = {
             "participant": str(cfg.participant), "task": self.task.label,
             "run": cfg.run if cfg.run is not None else 0, "side": cfg.side, "seed": int(cfg.seed),
@@ -215,4 +224,10 @@ class TrialLoop:
             "duration_s": self.duration_s,
             **cfg.extra,
         }
+        fam = self.task.familiarisation
+        if fam is not None:
+            metadata["familiarisation"] = {
+                "explore_s": fam.explore_s, "level_s": fam.level_s,
+                **familiarisation_summary(log["t"], ref_i, log["intensity"], fam.explore_s,
+                                          fam.level_s, fam.levels)}
         return arrays, metadata

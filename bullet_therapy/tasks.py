@@ -34,14 +34,40 @@ from .shoulder import COORDINATES, RANGES_DEG
 #: Time to reach cruise speed from rest (and to stop from it) on every phase.
 RAMP_S = 1.0
 
-BUILTIN_TASKS = ("A", "B", "C", "free")
+BUILTIN_TASKS = ("A", "B", "C", "free", "fam")
 
 _REQUIRED = ("name", "start_deg", "waypoints_deg", "speed_deg_s", "clouds")
-_OPTIONAL = ("description", "rom_deg")
+_OPTIONAL = ("description", "rom_deg", "familiarisation")
 
 
 class TaskError(BadInput):
     """A task definition that cannot be used; the message names the file and the field."""
+
+
+@dataclass(frozen=True)
+class Familiarisation:
+    """The familiarisation protocol (paper Sec. III-D), run before the tasks.
+
+    For ``explore_s`` seconds the beeps follow the participant's own press, so they learn
+    how the button maps to the beep rate; then each of ``levels`` is played for ``level_s``
+    seconds and the participant presses what they hear, which measures their gain and delay.
+    """
+
+    explore_s: float
+    level_s: float
+    levels: tuple
+
+    @property
+    def duration_s(self):
+        return self.explore_s + self.level_s * len(self.levels)
+
+    def level(self, t):
+        """The level played at time t; NaN while exploring (the beeps follow the press)."""
+        t = np.asarray(t, dtype=float)
+        k = np.floor((t - self.explore_s) / self.level_s).astype(int)
+        lv = np.asarray(self.levels + (self.levels[-1],), dtype=float)
+        out = np.where(t < self.explore_s, np.nan, lv[np.clip(k, 0, len(self.levels))])
+        return out[()]
 
 
 @dataclass(frozen=True)
@@ -56,8 +82,9 @@ class Task:
     """A loaded, validated task. Build it with `load_task` or `Task.from_dict`."""
 
     def __init__(self, name, start_deg, waypoints_deg, speed_deg_s, clouds=(), description="",
-                 rom_deg=None, source="<task>"):
+                 rom_deg=None, source="<task>", familiarisation=None):
         self.name = str(name)
+        self.familiarisation = familiarisation
         self.description = str(description)
         self.start_deg = np.asarray(start_deg, dtype=float)
         self.speed_deg_s = float(speed_deg_s)
@@ -141,8 +168,24 @@ class Task:
                 fail(f"{field}.intensity", f"expected a number in (0, 1], got {i!r}")
             clouds.append(Cloud(tuple(center), float(i)))
 
+        fam = None
+        if "familiarisation" in data:
+            f = data["familiarisation"]
+            if not isinstance(f, dict) or set(f) != {"explore_s", "level_s", "levels"}:
+                fail("familiarisation", 'expected {"explore_s": s, "level_s": s, "levels": [0..1, ...]}')
+            if not _is_number(f["explore_s"]) or not (0 <= f["explore_s"] < math.inf):
+                fail("familiarisation.explore_s", f"expected a number >= 0, got {f['explore_s']!r}")
+            if not _is_number(f["level_s"]) or not (0 < f["level_s"] < math.inf):
+                fail("familiarisation.level_s", f"expected a positive number, got {f['level_s']!r}")
+            lv = f["levels"]
+            if not isinstance(lv, list) or not all(_is_number(v) and 0 <= v <= 1 for v in lv):
+                fail("familiarisation.levels", "expected a list of numbers in [0, 1]")
+            if clouds:
+                fail("familiarisation", "a familiarisation plays levels, not a reference map: clouds must be []")
+            fam = Familiarisation(float(f["explore_s"]), float(f["level_s"]), tuple(float(v) for v in lv))
+
         return cls(name.strip(), start, waypoints, float(speed), clouds, description,
-                   limits if "rom_deg" in data else None, source)
+                   limits if "rom_deg" in data else None, source, fam)
 
     # -- the path -----------------------------------------------------------------------
     def _plan(self):
@@ -164,9 +207,15 @@ class Task:
         return len(self._lengths)
 
     @property
-    def duration_s(self):
+    def path_duration_s(self):
         """Time to run the whole path, s."""
         return float(self._starts[-1])
+
+    @property
+    def duration_s(self):
+        """Length of a trial of this task, s: the path, or the familiarisation protocol."""
+        fam = self.familiarisation.duration_s if self.familiarisation else 0.0
+        return max(self.path_duration_s, fam)
 
     @property
     def label(self):
@@ -180,7 +229,7 @@ class Task:
     def _locate(self, t):
         t = np.asarray(t, dtype=float)
         # np.minimum/np.maximum: np.clip's dispatch costs more than the work on a few samples.
-        tc = np.minimum(np.maximum(t, 0.0), self.duration_s)
+        tc = np.minimum(np.maximum(t, 0.0), self.path_duration_s)
         k = np.searchsorted(self._starts, tc, side="right") - 1
         k = np.minimum(np.maximum(k, 0), max(self.n_phases - 1, 0))
         return t, tc, k
@@ -205,7 +254,7 @@ class Task:
             return np.broadcast_to(self.start_deg, shape).copy(), np.zeros(shape)
         t, tc, k = self._locate(t)
         s, v = self._progress(tc - self._starts[k], k)
-        v = np.where((t < 0) | (t > self.duration_s), 0.0, v)
+        v = np.where((t < 0) | (t > self.path_duration_s), 0.0, v)
         d = self._dirs[k]
         return self.waypoints_deg[k] + s[..., None] * d, v[..., None] * d
 
@@ -354,4 +403,4 @@ def _state(value, field, limits, fail):
     return v
 
 
-__all__ = ["Task", "Cloud", "TaskError", "load_task", "trilinear", "tasks_dir", "RAMP_S"]
+__all__ = ["Task", "Cloud", "Familiarisation", "TaskError", "load_task", "trilinear", "tasks_dir", "RAMP_S"]

@@ -70,3 +70,18 @@ def test_mean_std_is_sample_std():
     assert m == pytest.approx(0.4)
     assert s == pytest.approx(0.2)        # ddof = 1: sqrt((0.04 + 0 + 0.04) / 2)
     assert all(math.isnan(v) for v in mean_std([]))
+
+
+def test_familiarisation_summary_recovers_gain_and_delay():
+    from bullet_therapy.metrics import familiarisation_summary
+    dt, explore, level_s, levels = 0.01, 2.0, 6.0, (0.2, 0.6, 1.0, 0.0)
+    t = np.arange(0, explore + level_s * len(levels), dt)
+    k = np.clip(((t - explore) // level_s).astype(int), 0, len(levels) - 1)
+    played = np.where(t < explore, np.nan, np.array(levels)[k])
+    # A participant who presses 0.7 x what they hear, 1.2 s late.
+    lag = int(round(1.2 / dt))
+    press = 0.7 * np.concatenate([np.zeros(lag), np.nan_to_num(played)[:-lag]])
+    out = familiarisation_summary(t, played, press, explore, level_s, levels)
+    assert out["gain"] == pytest.approx(0.7, abs=1e-9)
+    assert out["delay_s"] == pytest.approx(1.2, abs=dt + 1e-9)
+    np.testing.assert_allclose(out["pressed"], 0.7 * np.array(levels), atol=1e-12)

@@ -124,3 +124,27 @@ def test_unreachable_task_is_refused_before_anything_moves(tmp_path):
         assert loop.k == 0
     finally:
         world.close()
+
+
+def test_familiarisation_beeps_follow_the_press_then_the_levels():
+    task = load_task("fam")
+    world = TherapyWorld(side="left")
+    try:
+        loop = TrialLoop(task, world, SimInput(seed=2), SessionConfig(mode="hold"))
+        loop.begin()
+        loop.run()
+    finally:
+        world.close()
+    arrays, meta = loop.result()
+    t, press, played = arrays["t"], arrays["intensity"], arrays["reference_intensity"]
+    f = task.familiarisation
+    assert np.all(np.isnan(played[t < f.explore_s])) and np.all(np.isfinite(played[t >= f.explore_s]))
+    # While exploring the beeps follow the participant's own previous press; then the levels.
+    previous_press = np.concatenate([[0.0], press[:-1]])
+    driving = np.where(np.isnan(played), previous_press, played)
+    np.testing.assert_allclose(arrays["beep_onsets"], schedule_onsets(t, driving), atol=1e-9)
+    summary = meta["familiarisation"]
+    assert 0.5 < summary["gain"] < 1.0 and 0.5 < summary["delay_s"] < 3.0
+    assert np.isfinite(arrays["intensity_score"]) and np.isnan(arrays["map_score"])
+    # The robot held the start pose.
+    assert np.max(np.abs(arrays["alpha_true_deg"] - task.start_deg)) < 3.0

@@ -196,3 +196,28 @@ def test_task_label_names_files():
     assert Task("my task-2", [0, 0, 90], [[0, 10, 90]], 3.0).label == "mytask2"
     with pytest.raises(TaskError, match="name"):
         Task.from_dict(dict(GOOD, name="***"), source="x.json")
+
+
+def test_familiarisation_task_plays_its_levels_after_exploring():
+    fam = load_task("fam")
+    f = fam.familiarisation
+    assert fam.n_phases == 0 and not fam.has_reference
+    assert fam.duration_s == pytest.approx(f.explore_s + f.level_s * len(f.levels))
+    assert np.isnan(f.level(0.0)) and np.isnan(f.level(f.explore_s - 0.01))
+    for k, lv in enumerate(f.levels):
+        assert f.level(f.explore_s + (k + 0.5) * f.level_s) == lv
+    np.testing.assert_allclose(fam.alpha_ref(np.array([0.0, 30.0])), [fam.start_deg] * 2)
+
+
+@pytest.mark.parametrize("fam, field", [
+    ({"explore_s": -1, "level_s": 5, "levels": [0.5]}, "familiarisation.explore_s"),
+    ({"explore_s": 1, "level_s": 0, "levels": [0.5]}, "familiarisation.level_s"),
+    ({"explore_s": 1, "level_s": 5, "levels": [1.5]}, "familiarisation.levels"),
+    ({"explore_s": 1, "level_s": 5}, "familiarisation"),
+])
+def test_bad_familiarisation_is_named(fam, field):
+    with pytest.raises(TaskError, match=field.replace(".", r"\.")):
+        Task.from_dict(dict(GOOD, clouds=[], familiarisation=fam), source="f.json")
+    with pytest.raises(TaskError, match="clouds must be"):
+        Task.from_dict(dict(GOOD, familiarisation={"explore_s": 1, "level_s": 5, "levels": [0.5]}),
+                       source="f.json")
