@@ -35,10 +35,28 @@ def resolve_audio(choice):
     _not_yet(f"--audio {choice}", "the audio issue")
 
 
-def build_trial(args):
-    """A ready-to-begin `TrialLoop` for the parsed trial options."""
+def trial_options(**overrides):
+    """The trial options of the command line with their defaults, as a namespace; keyword
+    arguments override them (``trial_options(task="B", seed=3)``). What the GUI and the study
+    runner build trials from, so that they mean what the command line means."""
+    from .cli import build_parser
+
+    args = build_parser().parse_args(["trial", "--headless"])
+    for key, value in overrides.items():
+        if not hasattr(args, key):
+            raise TypeError(f"trial_options: unknown option {key!r}")
+        setattr(args, key, value)
+    return args
+
+
+def build_trial(args, source=None):
+    """A ready-to-begin `TrialLoop` for the parsed trial options (see `trial_options`).
+
+    ``source`` overrides the input source that ``args.input`` names (the GUI passes the
+    keyboard or slider it binds its events to).
+    """
     task = load_task(args.task)
-    if args.input != "sim":
+    if source is None and args.input != "sim":
         _not_yet(f"--input {args.input}", "the input-device issue")
     if args.rom is not None:
         _not_yet("--rom", "the safety issue")
@@ -56,7 +74,8 @@ def build_trial(args):
     from .world import TherapyWorld  # PyBullet is heavy: imported only when a trial runs
 
     world = TherapyWorld(side=args.side, gui=args.pybullet_gui, seed=args.seed)
-    source = SimInput(seed=args.seed)
+    if source is None:
+        source = SimInput(seed=args.seed)
     return TrialLoop(task, world, source, config)
 
 

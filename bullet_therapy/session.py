@@ -109,6 +109,8 @@ class TrialLoop:
                                         "reference_intensity": ()})
         self.last = {}
         self._last_input = 0.0
+        self.stopped = False
+        self.paused = False
 
     # -- driving ------------------------------------------------------------------------
     @property
@@ -118,7 +120,38 @@ class TrialLoop:
 
     @property
     def done(self):
-        return self.k >= self.n_total
+        """The trial is over: its path has run out, or a protective stop ended it."""
+        return self.k >= self.n_total or self.stopped
+
+    def protective_stop(self, reason="operator"):
+        """Stop following the reference at once: the robot goes compliant (gravity
+        compensated, so the patient can move away), the event is logged, the data is kept and
+        the trial is over. Takes effect before the next physics step."""
+        if self.stopped:
+            return
+        self.world.set_mode("compliant")
+        self.stopped = True
+        self.event("protective_stop", reason)
+
+    def pause(self):
+        """Stop logging and hold the arm where it is (`idle` keeps the physics running)."""
+        if not self.paused and not self.done:
+            self.world.set_mode("hold")
+            self.paused = True
+            self.event("pause")
+
+    def resume(self):
+        """Go on from where the trial paused: the task's clock did not run while paused."""
+        if self.paused and not self.stopped:
+            self.world.set_mode(self.config.mode)
+            self.paused = False
+            self.event("resume")
+
+    def idle(self, n_steps):
+        """Step the physics without logging (paused, or stopped while the window is open)."""
+        alpha = self.last.get("alpha_ref", self.task.start_deg)
+        for _ in range(n_steps):
+            self.world.step(alpha, (0.0, 0.0, 0.0))
 
     def begin(self):
         """Check the path, settle robot and arm at the start pose (not logged), log t = 0."""
@@ -136,7 +169,7 @@ class TrialLoop:
         """Run up to ``n_samples`` samples (each ``t_s`` of physics); returns samples run."""
         ran = 0
         task, world, dt = self.task, self.world, PHYSICS_DT
-        while ran < n_samples and not self.done:
+        while ran < n_samples and not self.done and not self.paused:
             t0 = (self.k - 1) * self.config.t_s
             refs, rates = task.reference(t0 + dt * np.arange(1, self.n_sub + 1))
             for j in range(self.n_sub):

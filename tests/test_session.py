@@ -148,3 +148,44 @@ def test_familiarisation_beeps_follow_the_press_then_the_levels():
     assert np.isfinite(arrays["intensity_score"]) and np.isnan(arrays["map_score"])
     # The robot held the start pose.
     assert np.max(np.abs(arrays["alpha_true_deg"] - task.start_deg)) < 3.0
+
+
+def test_protective_stop_goes_compliant_at_once_and_keeps_the_data():
+    task = load_task("A")
+    world = TherapyWorld(side="left")
+    try:
+        loop = TrialLoop(task, world, SimInput(), SessionConfig())
+        loop.begin()
+        loop.advance(300)
+        loop.protective_stop("test")
+        assert loop.done and world.status()["mode"] == "compliant"
+        assert world.status()["stiffness"] == (0.0, 0.0)
+        assert loop.advance(10) == 0
+        arrays, meta = loop.result()
+    finally:
+        world.close()
+    assert len(arrays["t"]) == 301
+    assert [e["kind"] for e in meta["events"]] == ["protective_stop"]
+    assert meta["events"][0]["t"] == pytest.approx(3.01)
+
+
+def test_pause_freezes_the_task_clock_and_logging():
+    task = load_task("A")
+    world = TherapyWorld(side="left")
+    try:
+        loop = TrialLoop(task, world, SimInput(), SessionConfig())
+        loop.begin()
+        loop.advance(200)
+        loop.pause()
+        assert loop.advance(50) == 0
+        loop.idle(500)
+        loop.resume()
+        loop.advance(100)
+        arrays, meta = loop.result()
+    finally:
+        world.close()
+    assert len(arrays["t"]) == 301
+    np.testing.assert_allclose(np.diff(arrays["t"]), 0.01, atol=1e-9)
+    assert [e["kind"] for e in meta["events"]] == ["pause", "resume"]
+    # The arm was held while paused: it did not run off the path.
+    assert np.abs(arrays["alpha_ref_deg"][-1] - arrays["alpha_true_deg"][-1]).max() < 3
