@@ -16,7 +16,7 @@ from .cli import EXIT_OK, UsageError
 from .inputs import SimInput
 from .progress import ProgressBar
 from .session import SessionConfig, TrialLoop
-from .session_file import write_new_session
+from .session_file import write_new_session, write_session
 from .tasks import load_task
 
 
@@ -56,8 +56,8 @@ def build_trial(args, source=None):
     keyboard or slider it binds its events to).
     """
     task = load_task(args.task)
-    if source is None and args.input != "sim":
-        _not_yet(f"--input {args.input}", "the input-device issue")
+    if source is None:
+        source = open_input(args)
     if args.rom is not None:
         _not_yet("--rom", "the safety issue")
     if args.discomfort_stop is not None:
@@ -68,22 +68,42 @@ def build_trial(args, source=None):
     if args.duration is not None and (task.has_reference or task.familiarisation):
         raise UsageError("bullet-therapy: --duration is for free mode; a task runs its own path")
     config = SessionConfig(participant=args.participant, run=args.run, side=args.side,
-                           seed=args.seed, input=args.input, audio=args.audio, t_s=args.t_s,
+                           seed=args.seed, input=source.name, audio=args.audio, t_s=args.t_s,
                            operator=args.operator, notes=args.notes, duration_s=args.duration,
                            mode=mode)
     from .world import TherapyWorld  # PyBullet is heavy: imported only when a trial runs
 
     world = TherapyWorld(side=args.side, gui=args.pybullet_gui, seed=args.seed)
-    if source is None:
-        source = SimInput(seed=args.seed)
-    return TrialLoop(task, world, source, config)
+    return TrialLoop(task, world, source, config, journal_dir=args.out)
+
+
+def open_input(args):
+    """The input source ``--input`` names. The keyboard and the slider live in the GUI's
+    windows, so a headless trial can only take the simulated participant or a board."""
+    if args.input == "sim":
+        return SimInput(seed=args.seed)
+    if args.input.startswith("serial:"):
+        from .potentiometer import PotentiometerInput
+
+        return PotentiometerInput(args.input)
+    raise UsageError(f"bullet-therapy: --input {args.input} needs the GUI's windows "
+                     f"(run `bullet-therapy gui --input {args.input}`); a headless trial takes "
+                     f"--input sim or serial:PORT")
 
 
 def save_trial(loop, out_dir):
-    """Write the session file (and the WAV track for ``--audio wav``); returns the path."""
+    """Write the session file (and the WAV track for ``--audio wav``); returns the path.
+
+    With a journal the file takes the run the journal reserved, and replaces the journal.
+    """
     arrays, metadata = loop.result()
     cfg = loop.config
-    path = write_new_session(out_dir, cfg.participant, loop.task.label, arrays, metadata, run=cfg.run)
+    if loop.journal is not None:
+        loop.journal.close()
+        path = write_session(loop.journal.path.with_suffix(".npz"), arrays, metadata)
+        loop.journal.close(remove=True)
+    else:
+        path = write_new_session(out_dir, cfg.participant, loop.task.label, arrays, metadata, run=cfg.run)
     if cfg.audio == "wav":
         duration = float(arrays["t"][-1]) if len(arrays["t"]) else 0.0
         write_wav(path.with_suffix(".wav"), render_track(arrays["beep_onsets"], duration))
@@ -95,7 +115,8 @@ def run_trial(args):
         raise UsageError("bullet-therapy trial: only --headless is built in this version "
                          "(the trial window comes with the GUI)")
     loop = build_trial(args)
-    realtime = args.realtime or args.pybullet_gui
+    # A person on a real device lives on the wall clock.
+    realtime = args.realtime or args.pybullet_gui or not isinstance(loop.source, SimInput)
     try:
         loop.begin()
         loop.config.audio = resolve_audio(args.audio)   # after the path check: one line for a refusal
@@ -113,6 +134,7 @@ def run_trial(args):
         wall = time.perf_counter() - wall0
     finally:
         loop.world.close()
+        loop.source.close()
     path, arrays = save_trial(loop, args.out)
     sim_s = float(arrays["t"][-1]) if len(arrays["t"]) else 0.0
     print(f"{path}  duration {sim_s:.1f} s  intensity_score {float(arrays['intensity_score']):.3f}  "

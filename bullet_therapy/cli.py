@@ -177,14 +177,24 @@ def _cmd_trial(args):
     return app.run_trial(args)
 
 
+def _cmd_recover(args):
+    from .journal import run_recover_command
+    return run_recover_command(args)
+
+
+def _cmd_calibrate(args):
+    from .potentiometer import run_calibrate_command
+    return run_calibrate_command(args.port)
+
+
 HANDLERS = {
     "gui": _cmd_gui,
     "trial": _cmd_trial,
     "study": _not_yet("study"),
     "analyze": _not_yet("analyze"),
     "replay": _not_yet("replay"),
-    "recover": _not_yet("recover"),
-    "calibrate": _not_yet("calibrate"),
+    "recover": _cmd_recover,
+    "calibrate": _cmd_calibrate,
     "export": _not_yet("export"),
 }
 

@@ -22,6 +22,7 @@ import numpy as np
 from . import __version__
 from .beeps import BeepScheduler
 from .discomfort_map import DiscomfortMap
+from .journal import Journal
 from .metrics import SUPPORT_THRESHOLD, familiarisation_summary, intensity_score, map_score
 from .reachability import UnreachableError
 
@@ -85,7 +86,7 @@ class TrialLoop:
     `bullet_therapy.inputs`); ``audio``, if given, is told each beep onset as it is scheduled.
     """
 
-    def __init__(self, task, world, source, config=None, audio=None, clock=None):
+    def __init__(self, task, world, source, config=None, audio=None, clock=None, journal_dir=None):
         self.task = task
         self.world = world
         self.source = source
@@ -104,13 +105,16 @@ class TrialLoop:
         self.events = []
         self.k = 0                     # samples logged so far
         self.started_at = None
-        self._log = _Log(self.n_total, {"t": (), "alpha_hat_deg": (3,), "alpha_true_deg": (3,),
-                                        "alpha_ref_deg": (3,), "intensity": (),
-                                        "reference_intensity": ()})
+        self._log = _Log(self.n_total, {k: (() if n == 1 else (n,)) for k, n in SAMPLE_COLUMNS.items()})
         self.last = {}
         self._last_input = 0.0
         self.stopped = False
         self.paused = False
+        self.journal_dir = journal_dir
+        self.journal = None
+        # Journal at least every second of session time (DESIGN: a kill loses about 1 s).
+        self._journal_every = max(1, int(round(1.0 / self.config.t_s)))
+        self._journaled = [0, 0, 0]      # samples, onsets, events already in the journal
 
     # -- driving ------------------------------------------------------------------------
     @property
@@ -163,6 +167,13 @@ class TrialLoop:
         self.world.settle(self.task.start_deg)
         self.world.set_mode(self.config.mode)
         self.started_at = datetime.now(timezone.utc).isoformat(timespec="seconds")
+        if self.journal_dir is not None:
+            self.journal = Journal.create(
+                self.journal_dir, self.config.participant, self.task.label,
+                {"metadata": self.metadata(), "task": self.task.to_dict(),
+                 "n_columns": sum(SAMPLE_COLUMNS.values())}, sum(SAMPLE_COLUMNS.values()),
+                run=self.config.run)
+            self.config.run = self.journal.run
         self._sample(self.task.alpha_ref(0.0))
 
     def advance(self, n_samples=1):
@@ -218,33 +229,24 @@ class TrialLoop:
         self.last = {"t": t, "alpha_hat": alpha_hat, "alpha_true": alpha_true,
                      "alpha_ref": alpha_ref, "intensity": i, "reference_intensity": i_ref}
         self.k += 1
+        if self.journal is not None and self.k - self._journaled[0] >= self._journal_every:
+            self.flush_journal()
+
+    def flush_journal(self):
+        """Append what was logged since the last flush to the journal (if there is one)."""
+        if self.journal is None:
+            return
+        n0, o0, e0 = self._journaled
+        log = self._log
+        rows = np.column_stack([log[k][n0:].reshape(self._log.n - n0, -1) for k in SAMPLE_COLUMNS])
+        self.journal.append(rows, self.beeps.onsets[o0:], self.events[e0:])
+        self._journaled = [log.n, len(self.beeps.onsets), len(self.events)]
 
     # -- results ------------------------------------------------------------------------
-    def result(self):
-        """``(arrays, metadata)`` of DESIGN.md section 3 for what has been logged so far."""
-        cfg, log = self.config, self._log
-        fam = self.task.familiarisation
-        ar, pe, se = self.map.axes
-        ref_i = log["reference_intensity"]
-        arrays = {
-            "ar_deg": ar, "pe_deg": pe, "se_deg": se,
-            "map": self.map.values.copy(),
-            "reference_map": self.reference.values.copy(),
-            "t": log["t"].copy(),
-            "alpha_hat_deg": log["alpha_hat_deg"].copy(),
-            "alpha_true_deg": log["alpha_true_deg"].copy(),
-            "alpha_ref_deg": log["alpha_ref_deg"].copy(),
-            "intensity": log["intensity"].copy(),
-            "reference_intensity": ref_i.copy(),
-            "beep_onsets": np.asarray(self.beeps.onsets, dtype=float),
-        }
-        # Familiarisation has played levels to score against, but no reference map.
-        arrays["intensity_score"] = np.float64(
-            intensity_score(ref_i, log["intensity"]) if self.task.has_reference or fam else np.nan)
-        arrays["map_score"] = np.float64(
-            map_score(arrays["map"], arrays["reference_map"], cfg.support_threshold)
-            if self.task.has_reference else np.nan)
-        metadata = {
+    def metadata(self):
+        """The metadata of DESIGN.md section 3 for this trial, events as logged so far."""
+        cfg = self.config
+        return {
             "participant": str(cfg.participant), "task": self.task.label,
             "run": cfg.run if cfg.run is not None else 0, "side": cfg.side, "seed": int(cfg.seed),
             "input": cfg.input, "audio": cfg.audio, "widths_deg": list(cfg.widths_deg),
@@ -257,10 +259,48 @@ class TrialLoop:
             "duration_s": self.duration_s,
             **cfg.extra,
         }
-        fam = self.task.familiarisation
-        if fam is not None:
-            metadata["familiarisation"] = {
-                "explore_s": fam.explore_s, "level_s": fam.level_s,
-                **familiarisation_summary(log["t"], ref_i, log["intensity"], fam.explore_s,
-                                          fam.level_s, fam.levels)}
-        return arrays, metadata
+
+    def result(self):
+        """``(arrays, metadata)`` of DESIGN.md section 3 for what has been logged so far."""
+        log = self._log
+        columns = {k: log[k].copy() for k in SAMPLE_COLUMNS}
+        return assemble_session(self.task, self.metadata(), columns, self.beeps.onsets,
+                                self.map.values.copy(), self.reference.values.copy())
+
+
+#: The logged quantities of one sample, in the order a journal stores them.
+SAMPLE_COLUMNS = {"t": 1, "alpha_hat_deg": 3, "alpha_true_deg": 3, "alpha_ref_deg": 3,
+                  "intensity": 1, "reference_intensity": 1}
+
+
+def assemble_session(task, metadata, columns, onsets, map_values=None, reference_values=None):
+    """The arrays and metadata of a session file from a trial's logged columns.
+
+    ``map_values`` / ``reference_values`` default to the map rebuilt from the samples (eqs.
+    2-4) and the task's reference map, which is how a trial cut short is recovered.
+    """
+    resolution = metadata.get("resolution_deg", 4.0)
+    widths = tuple(metadata["widths_deg"])
+    if map_values is None:
+        map_values = DiscomfortMap.from_samples(columns["alpha_hat_deg"], columns["intensity"],
+                                                resolution, widths).values
+    if reference_values is None:
+        reference_values = task.reference_map(resolution, widths).values
+    ar, pe, se = DiscomfortMap(resolution, widths).axes
+    arrays = {"ar_deg": ar, "pe_deg": pe, "se_deg": se, "map": map_values,
+              "reference_map": reference_values, **columns,
+              "beep_onsets": np.asarray(onsets, dtype=float)}
+    ref_i, i = columns["reference_intensity"], columns["intensity"]
+    fam = task.familiarisation
+    # Familiarisation has played levels to score against, but no reference map.
+    arrays["intensity_score"] = np.float64(
+        intensity_score(ref_i, i) if task.has_reference or fam else np.nan)
+    arrays["map_score"] = np.float64(
+        map_score(map_values, reference_values, metadata["support_threshold"])
+        if task.has_reference else np.nan)
+    metadata = dict(metadata)
+    if fam is not None:
+        metadata["familiarisation"] = {
+            "explore_s": fam.explore_s, "level_s": fam.level_s,
+            **familiarisation_summary(columns["t"], ref_i, i, fam.explore_s, fam.level_s, fam.levels)}
+    return arrays, metadata

@@ -187,6 +187,19 @@ class Task:
         return cls(name.strip(), start, waypoints, float(speed), clouds, description,
                    limits if "rom_deg" in data else None, source, fam)
 
+    def to_dict(self):
+        """The task as a task-file dictionary (`from_dict` of it gives the same task)."""
+        d = {"name": self.name, "description": self.description,
+             "start_deg": self.start_deg.tolist(), "waypoints_deg": self.waypoints_deg.tolist(),
+             "speed_deg_s": self.speed_deg_s,
+             "clouds": [{"center_deg": list(c.center_deg), "intensity": c.intensity} for c in self.clouds]}
+        if tuple(map(tuple, self.rom_deg)) != tuple(RANGES_DEG):
+            d["rom_deg"] = {"min": [lo for lo, _ in self.rom_deg], "max": [hi for _, hi in self.rom_deg]}
+        f = self.familiarisation
+        if f is not None:
+            d["familiarisation"] = {"explore_s": f.explore_s, "level_s": f.level_s, "levels": list(f.levels)}
+        return d
+
     # -- the path -----------------------------------------------------------------------
     def _plan(self):
         seg = np.diff(self.waypoints_deg, axis=0)

@@ -60,8 +60,17 @@ def test_bad_task_file_one_line_exit_2(tmp_path):
 
 
 @pytest.mark.parametrize("args", [["analyze", "x", "--out", "y"], ["replay", "f.npz"],
-                                  ["recover", "p"], ["calibrate", "serial:auto"],
                                   ["export", "f.npz", "--csv"]])
 def test_later_subcommands_say_not_yet_built(args):
     r = run(*args)
     assert r.returncode == 2 and "not yet built" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_calibrate_without_a_board_is_one_line_exit_2():
+    r = run("calibrate", "serial:auto")
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "serial:" in r.stderr
+
+
+def test_headless_keyboard_input_explains_it_needs_the_gui(tmp_path):
+    r = run("trial", "--headless", "--input", "keyboard", "--out", str(tmp_path))
+    assert r.returncode == 2 and "GUI" in r.stderr and len(r.stderr.strip().splitlines()) == 1

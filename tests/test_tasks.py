@@ -221,3 +221,13 @@ def test_bad_familiarisation_is_named(fam, field):
     with pytest.raises(TaskError, match="clouds must be"):
         Task.from_dict(dict(GOOD, familiarisation={"explore_s": 1, "level_s": 5, "levels": [0.5]}),
                        source="f.json")
+
+
+@pytest.mark.parametrize("name", ["A", "B", "C", "free", "fam"])
+def test_to_dict_round_trip(name):
+    task = load_task(name)
+    again = Task.from_dict(json.loads(json.dumps(task.to_dict())), source="copy")
+    np.testing.assert_array_equal(again.waypoints_deg, task.waypoints_deg)
+    assert again.clouds == task.clouds and again.familiarisation == task.familiarisation
+    assert again.duration_s == task.duration_s
+    np.testing.assert_array_equal(again.reference_map().values, task.reference_map().values)

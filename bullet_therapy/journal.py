@@ -1,0 +1,185 @@
+"""Crash-safe trial data: an append-only journal of a running trial, and its recovery.
+
+A running trial appends its new samples, beep onsets and events to
+``sub-<id>_task-<label>_run-<k>.journal`` beside where its session file will go, at least
+every second of session time, with unbuffered writes (a SIGKILL loses at most the last
+second; the operating system keeps what was written). Appending costs O(new samples): a
+two-hour trial never rewrites what it already wrote. The journal's name also reserves the run
+number. When the trial ends normally the session file replaces the journal; after a crash,
+`recover` assembles the journal into the trial's session file (metadata ``recovered: true``,
+event ``recovered``).
+
+Format (little-endian): the magic ``b"BTJ1"``, then chunks ``kind (1 byte) | length (u32) |
+payload``: kind ``H`` a JSON header (metadata and the task), ``S`` samples (float64 rows of
+`session.SAMPLE_COLUMNS`), ``O`` beep onsets (float64), ``E`` events (JSON list). A chunk cut
+short by a crash is ignored.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import struct
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .errors import BadInput
+from .session_file import SessionExistsError, parse_session_name, session_path, write_session
+
+MAGIC = b"BTJ1"
+SUFFIX = ".journal"
+_CHUNK = struct.Struct("<cI")
+
+
+class JournalError(BadInput):
+    """A journal that cannot be recovered; the message names the file."""
+
+
+class Journal:
+    """The append-only journal of one running trial. Build it with `Journal.create`."""
+
+    def __init__(self, path, fd, run, n_columns):
+        self.path = Path(path)
+        self.run = run
+        self._fd = fd
+        self._n_columns = n_columns
+        self._last_sync = time.monotonic()
+
+    @classmethod
+    def create(cls, out_dir, participant, task_label, header, n_columns, run=None):
+        """Open a new journal under the next free run (or ``run`` if free), reserving it."""
+        out_dir = Path(out_dir)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        for _ in range(1000):
+            path = session_path(out_dir, participant, task_label, run).with_suffix(SUFFIX)
+            try:
+                fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o644)
+            except FileExistsError:
+                run = None        # taken: the next free one
+                continue
+            k = parse_session_name(path.name)[2]
+            j = cls(path, fd, k, n_columns)
+            j._write(MAGIC)
+            j._chunk(b"H", json.dumps({**header, "run": k}, ensure_ascii=False).encode("utf-8"))
+            return j
+        raise JournalError(f"{out_dir}: no free run number for a journal")
+
+    def _write(self, data):
+        view = memoryview(data)
+        while view:
+            n = os.write(self._fd, view)
+            view = view[n:]
+
+    def _chunk(self, kind, payload):
+        self._write(_CHUNK.pack(kind, len(payload)) + payload)
+
+    def append(self, samples, onsets=(), events=()):
+        """Append rows of samples (n, n_columns), new onsets and new events; flushed to the
+        operating system at once, and to the disk at most once a wall-clock second."""
+        samples = np.ascontiguousarray(samples, dtype="<f8")
+        if samples.size:
+            if samples.ndim != 2 or samples.shape[1] != self._n_columns:
+                raise ValueError(f"journal: expected rows of {self._n_columns} values, got {samples.shape}")
+            self._chunk(b"S", samples.tobytes())
+        if len(onsets):
+            self._chunk(b"O", np.asarray(onsets, dtype="<f8").tobytes())
+        if len(events):
+            self._chunk(b"E", json.dumps(list(events), ensure_ascii=False).encode("utf-8"))
+        now = time.monotonic()
+        if now - self._last_sync >= 1.0:
+            os.fsync(self._fd)
+            self._last_sync = now
+
+    def close(self, remove=False):
+        if self._fd is not None:
+            os.close(self._fd)
+            self._fd = None
+        if remove:
+            try:
+                self.path.unlink()
+            except FileNotFoundError:
+                pass
+
+
+def read_journal(path):
+    """``(header, samples (N, n_columns), onsets, events)`` of a journal; a chunk cut short
+    at the end (a crash while writing) is dropped. Raises JournalError for a file that is not
+    a journal."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise JournalError(f"{path}: cannot read the journal ({e.strerror or e})") from None
+    if not data.startswith(MAGIC):
+        raise JournalError(f"{path}: not a bullet_therapy journal")
+    pos, header, blocks, onsets, events = len(MAGIC), None, [], [], []
+    while pos + _CHUNK.size <= len(data):
+        kind, n = _CHUNK.unpack_from(data, pos)
+        payload = data[pos + _CHUNK.size: pos + _CHUNK.size + n]
+        if len(payload) < n:
+            break
+        pos += _CHUNK.size + n
+        try:
+            if kind == b"H":
+                header = json.loads(payload.decode("utf-8"))
+            elif kind == b"S":
+                blocks.append(np.frombuffer(payload, dtype="<f8"))
+            elif kind == b"O":
+                onsets.extend(np.frombuffer(payload, dtype="<f8").tolist())
+            elif kind == b"E":
+                events.extend(json.loads(payload.decode("utf-8")))
+            else:
+                raise ValueError(f"unknown chunk {kind!r}")
+        except (ValueError, UnicodeDecodeError) as e:
+            raise JournalError(f"{path}: damaged chunk at byte {pos}: {e}") from None
+    if header is None:
+        raise JournalError(f"{path}: the journal has no header (it was cut short at its start)")
+    n_cols = int(header["n_columns"])
+    flat = np.concatenate(blocks) if blocks else np.zeros(0)
+    samples = flat[: len(flat) // n_cols * n_cols].reshape(-1, n_cols)
+    return header, samples, onsets, events
+
+
+def recover(path):
+    """Assemble a trial cut short into its session file; returns the session file's path.
+
+    The session file takes the journal's run number; the journal is removed only once the
+    session file is safely written.
+    """
+    from .session import SAMPLE_COLUMNS, assemble_session
+    from .tasks import Task
+
+    path = Path(path)
+    header, samples, onsets, events = read_journal(path)
+    task = Task.from_dict(header["task"], source=header["metadata"].get("task_source", str(path)))
+    columns, col = {}, 0
+    for key, n in SAMPLE_COLUMNS.items():
+        block = samples[:, col:col + n]
+        columns[key] = block[:, 0].copy() if n == 1 else block.copy()
+        col += n
+    t_end = float(columns["t"][-1]) if len(columns["t"]) else 0.0
+    metadata = {**header["metadata"], "run": header["run"], "recovered": True,
+                "events": list(events) + [{"t": t_end, "kind": "recovered",
+                                           "detail": f"assembled from {path.name}"}]}
+    arrays, metadata = assemble_session(task, metadata, columns, onsets)
+    target = path.with_suffix(".npz")
+    try:
+        write_session(target, arrays, metadata)
+    except SessionExistsError:
+        raise JournalError(f"{path}: {target.name} exists already; the journal was left as it is") from None
+    path.unlink()
+    return target
+
+
+def run_recover_command(args):
+    """``bullet-therapy recover PATH`` (a journal, or a folder searched for journals):
+    prints the path of each session file it assembles."""
+    path = Path(args.path)
+    journals = sorted(path.rglob(f"*{SUFFIX}")) if path.is_dir() else [path]
+    if not journals:
+        raise JournalError(f"{path}: no journal (*{SUFFIX}) to recover")
+    for j in journals:
+        print(recover(j))
+    return 0
