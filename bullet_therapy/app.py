@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 from .beeps import render_track, write_wav
-from .cli import EXIT_OK, UsageError
+from .cli import EXIT_OK, EXIT_PROTECTIVE_STOP, UsageError
 from .inputs import SimInput
 from .progress import ProgressBar
 from .session import SessionConfig, TrialLoop
@@ -60,8 +60,6 @@ def build_trial(args, source=None):
         source = open_input(args)
     if args.rom is not None:
         _not_yet("--rom", "the safety issue")
-    if args.discomfort_stop is not None:
-        _not_yet("--discomfort-stop", "the safety issue")
     # A reference task moves the arm; free mode lets the person move it (the compliant
     # functionality test); familiarisation holds the start pose while the participant listens.
     mode = "hold" if task.familiarisation else "therapy" if task.has_reference else "compliant"
@@ -70,7 +68,8 @@ def build_trial(args, source=None):
     config = SessionConfig(participant=args.participant, run=args.run, side=args.side,
                            seed=args.seed, input=source.name, audio=args.audio, t_s=args.t_s,
                            operator=args.operator, notes=args.notes, duration_s=args.duration,
-                           mode=mode)
+                           mode=mode, discomfort_stop=args.discomfort_stop,
+                           hold_timeout_s=args.hold_timeout if getattr(args, "headless", False) else None)
     from .world import TherapyWorld  # PyBullet is heavy: imported only when a trial runs
 
     world = TherapyWorld(side=args.side, gui=args.pybullet_gui, seed=args.seed)
@@ -120,7 +119,7 @@ def run_trial(args):
     try:
         loop.begin()
         loop.config.audio = resolve_audio(args.audio)   # after the path check: one line for a refusal
-        bar = ProgressBar(f"task {loop.task.label}", loop.duration_s, " s")
+        bar = ProgressBar(f"task {loop.task.label}", 100.0, " %")
         wall0 = time.perf_counter()
         step = max(1, int(round(0.1 / loop.config.t_s)))
         while not loop.done:
@@ -129,7 +128,7 @@ def run_trial(args):
                 ahead = loop.t - (time.perf_counter() - wall0)
                 if ahead > 0:
                     time.sleep(ahead)
-            bar.update(min(loop.t, loop.duration_s))
+            bar.update(100.0 * loop.progress)
         bar.close()
         wall = time.perf_counter() - wall0
     finally:
@@ -137,8 +136,18 @@ def run_trial(args):
         loop.source.close()
     path, arrays = save_trial(loop, args.out)
     sim_s = float(arrays["t"][-1]) if len(arrays["t"]) else 0.0
+    ending = ""
+    if loop.stopped:
+        ending = "  PROTECTIVE STOP"
+    elif loop.ended:
+        ending = f"  ended: {loop.ended}"
     print(f"{path}  duration {sim_s:.1f} s  intensity_score {float(arrays['intensity_score']):.3f}  "
-          f"map_score {float(arrays['map_score']):.3f}  real-time factor {sim_s / max(wall, 1e-9):.1f}x")
+          f"map_score {float(arrays['map_score']):.3f}  real-time factor {sim_s / max(wall, 1e-9):.1f}x"
+          f"{ending}")
+    if loop.stopped:
+        reason = next((e["detail"] for e in loop.events if e["kind"] == "protective_stop"), "")
+        print(f"bullet-therapy: protective stop: {reason} (data saved in {path})", file=sys.stderr)
+        return EXIT_PROTECTIVE_STOP
     return EXIT_OK
 
 

@@ -23,6 +23,7 @@ from . import __version__
 from .beeps import BeepScheduler
 from .discomfort_map import DiscomfortMap
 from .journal import Journal
+from .safety import DiscomfortHold, InputWatchdog, LimitMonitor, Limits
 from .metrics import SUPPORT_THRESHOLD, familiarisation_summary, intensity_score, map_score
 from .reachability import UnreachableError
 
@@ -47,6 +48,9 @@ class SessionConfig:
     notes: str = ""
     duration_s: float | None = None
     mode: str = "therapy"
+    discomfort_stop: float | None = None
+    hold_timeout_s: float | None = None
+    limits: Limits = field(default_factory=Limits)
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -98,7 +102,7 @@ class TrialLoop:
         self.duration_s = cfg.duration_s if cfg.duration_s is not None else task.duration_s
         if not (self.duration_s > 0):
             raise ValueError(f"duration: a trial needs a positive length, got {self.duration_s!r}")
-        self.n_total = int(math.floor(self.duration_s / cfg.t_s + 1e-9)) + 1
+        self.n_total = int(math.floor(self.duration_s / cfg.t_s + 1e-9)) + 1   # at full speed
         self.map = DiscomfortMap(cfg.resolution_deg, cfg.widths_deg)
         self.reference = task.reference_map(cfg.resolution_deg, cfg.widths_deg)
         self.beeps = BeepScheduler()
@@ -108,8 +112,17 @@ class TrialLoop:
         self._log = _Log(self.n_total, {k: (() if n == 1 else (n,)) for k, n in SAMPLE_COLUMNS.items()})
         self.last = {}
         self._last_input = 0.0
+        self._substeps = PHYSICS_DT * np.arange(1, self.n_sub + 1)
         self.stopped = False
         self.paused = False
+        self.ended = None               # why the trial ended early without a protective stop
+        # The task clock: where along its path the robot's reference is. It runs with the
+        # session clock, except while the robot holds (stale input, discomfort) or backs off.
+        self.tau = 0.0
+        self.rate = 1.0
+        self.hold = DiscomfortHold(cfg.discomfort_stop) if cfg.discomfort_stop else None
+        self.watchdog = InputWatchdog()
+        self.limit_monitor = LimitMonitor(cfg.limits)
         self.journal_dir = journal_dir
         self.journal = None
         # Journal at least every second of session time (DESIGN: a kill loses about 1 s).
@@ -124,8 +137,13 @@ class TrialLoop:
 
     @property
     def done(self):
-        """The trial is over: its path has run out, or a protective stop ended it."""
-        return self.k >= self.n_total or self.stopped
+        """The trial is over: its path has run out, or a stop or a hold timeout ended it."""
+        return self.tau >= self.duration_s - 1e-6 or self.stopped or self.ended is not None
+
+    @property
+    def progress(self):
+        """How far the task has come, 0 to 1 (the task clock over its length)."""
+        return min(self.tau / self.duration_s, 1.0)
 
     def protective_stop(self, reason="operator"):
         """Stop following the reference at once: the robot goes compliant (gravity
@@ -181,10 +199,14 @@ class TrialLoop:
         ran = 0
         task, world, dt = self.task, self.world, PHYSICS_DT
         while ran < n_samples and not self.done and not self.paused:
-            t0 = (self.k - 1) * self.config.t_s
-            refs, rates = task.reference(t0 + dt * np.arange(1, self.n_sub + 1))
+            rate = self.rate
+            taus = np.maximum(self.tau + rate * self._substeps, 0.0)
+            refs, rates = task.reference(taus)
+            if rate != 1.0:
+                rates = rates * rate
             for j in range(self.n_sub):
                 world.step(refs[j], rates[j])
+            self.tau = float(taus[-1])
             self._sample(refs[-1])
             ran += 1
         return ran
@@ -195,7 +217,7 @@ class TrialLoop:
         while not self.done:
             self.advance(step)
             if progress is not None:
-                progress(self.k / self.n_total)
+                progress(self.progress)
 
     def event(self, kind, detail=""):
         """Log an event (``{t, kind, detail}``) at the time of the sample being taken."""
@@ -221,6 +243,7 @@ class TrialLoop:
         i = self.source.read(t)
         for kind, detail in self.source.poll_events():
             self.event(kind, detail)
+        self._safety(t, i)
         if i == i:   # not NaN: a faulted input draws nothing
             self.map.update(alpha_hat, i)
             self._last_input = i
@@ -231,6 +254,28 @@ class TrialLoop:
         self.k += 1
         if self.journal is not None and self.k - self._journaled[0] >= self._journal_every:
             self.flush_journal()
+
+    def _safety(self, t, i):
+        """Limits, the input watchdog and the discomfort hold, once a sample: they set the
+        task clock's rate for the next sample, or stop the robot."""
+        reason = self.limit_monitor.update(t, *self.world.safety_readings())
+        if reason is not None:
+            self.protective_stop(reason)
+            return
+        if self.config.mode != "therapy":
+            return           # the robot moves no one: nothing to hold back
+        rate = 1.0
+        if self.hold is not None:
+            rate, kind = self.hold.update(t, i, self.tau)
+            if kind is not None:
+                self.event(kind, f"input {i:.2f} vs level {self.hold.level:g}")
+            timeout = self.config.hold_timeout_s
+            if timeout is not None and self.hold.held_for(t) > timeout:
+                self.ended = "hold_timeout"
+                self.event("hold_timeout", f"held longer than {timeout:g} s")
+        if self.watchdog.update(t, i, self.source.healthy) and rate > 0:
+            rate = 0.0       # never advance on a stale input
+        self.rate = rate
 
     def flush_journal(self):
         """Append what was logged since the last flush to the journal (if there is one)."""

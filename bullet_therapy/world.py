@@ -503,6 +503,7 @@ class TherapyWorld:
         p.changeConstraint(self.constraint, maxForce=5000.0, physicsClientId=c)
 
     def _init_state(self, alpha, q):
+        self._push = None
         self._t = 0.0
         self._k = 0
         self._q_r = np.array(q, float)
@@ -884,6 +885,11 @@ class TherapyWorld:
         # --- the person (torques of the last human update; damping is PyBullet's)
         p.setJointMotorControlArray(self.body, self._hj, p.TORQUE_CONTROL, forces=self._tau_h,
                                     physicsClientId=c)
+        if self._push is not None:
+            # At the forearm's centre of mass (in WORLD_FRAME the position is a world point).
+            com = p.getLinkState(self.body, _H_FOREARM, physicsClientId=c)[0]
+            p.applyExternalForce(self.body, _H_FOREARM, self._push, com, p.WORLD_FRAME,
+                                 physicsClientId=c)
         if prof is not None:
             t2 = _perf()
             prof[1] += t2 - t1
@@ -919,6 +925,25 @@ class TherapyWorld:
         a = shoulder_state(RT @ (p_e - self._gh), RT @ R_e, self.side, previous=self._alpha_prev)
         self._alpha_prev = a
         return a
+
+    def safety_readings(self):
+        """``(flange speed m/s, force on the brace N, state finite)`` for the limit monitor:
+        the brace constraint's force and the flange's linear speed, and whether the robot's
+        and the person's joint states are all finite (a runaway simulation is not)."""
+        c = self.cid
+        ls = p.getLinkState(self.robot, iiwa.FLANGE_LINK, computeLinkVelocity=1, physicsClientId=c)
+        speed = math.sqrt(sum(v * v for v in ls[6]))
+        f = p.getConstraintState(self.constraint, physicsClientId=c)
+        force = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
+        q, qd = self._robot_state()
+        finite = bool(np.all(np.isfinite(q)) and np.all(np.isfinite(qd))
+                      and math.isfinite(speed) and math.isfinite(force))
+        return speed, force, finite
+
+    def push(self, force_n=None):
+        """The person pushes on the brace with ``force_n`` (world frame, N) at every step
+        from now on; None stops pushing. (How a test makes someone overpower the robot.)"""
+        self._push = None if force_n is None else [float(v) for v in force_n]
 
     def ground_truth(self):
         """The simulated arm's joint values [AR, PE, SE] deg (the true shoulder state)."""
@@ -962,6 +987,22 @@ class TherapyWorld:
             "saturated_samples": self._n_saturated,  # 10 ms samples with a torque at its limit
             "steps": self._n,
         }
+
+    def camera_image(self, width=320, height=240, distance=1.9, yaw=150.0, pitch=-20.0):
+        """A small RGB view of the robot and the person, ``(height, width, 3)`` uint8.
+
+        Rendered on the CPU by PyBullet's TinyRenderer (works in DIRECT mode, no display;
+        about 4 ms at 320 x 240), from the viewpoint of PyBullet's own window (a therapist
+        standing in front of the person and the robot). The GUI calls it at about 10 Hz."""
+        target = list(self.placement.p * 0.5)
+        view = p.computeViewMatrixFromYawPitchRoll(target, distance, yaw, pitch, 0.0, 2)
+        proj = p.computeProjectionMatrixFOV(50.0, width / height, 0.05, 10.0)
+        _, _, rgba, _, _ = p.getCameraImage(int(width), int(height), view, proj,
+                                            renderer=p.ER_TINY_RENDERER,
+                                            flags=p.ER_NO_SEGMENTATION_MASK,
+                                            physicsClientId=self.cid)
+        rgba = np.asarray(rgba, dtype=np.uint8).reshape(int(height), int(width), 4)
+        return np.ascontiguousarray(rgba[:, :, :3])
 
     def close(self):
         if not self._closed:
