@@ -17,7 +17,7 @@ from .inputs import SimInput
 from .progress import ProgressBar
 from .session import SessionConfig, TrialLoop
 from .session_file import write_new_session, write_session
-from .tasks import load_task
+from .tasks import limit_task, load_task, parse_rom
 
 
 def _not_yet(option, issue):
@@ -59,7 +59,7 @@ def build_trial(args, source=None):
     if source is None:
         source = open_input(args)
     if args.rom is not None:
-        _not_yet("--rom", "the safety issue")
+        task = limit_task(task, parse_rom(args.rom), f"the operator's limits (--rom {args.rom})")
     # A reference task moves the arm; free mode lets the person move it (the compliant
     # functionality test); familiarisation holds the start pose while the participant listens.
     mode = "hold" if task.familiarisation else "therapy" if task.has_reference else "compliant"

@@ -113,6 +113,8 @@ class TrialLoop:
         self.last = {}
         self._last_input = 0.0
         self._substeps = PHYSICS_DT * np.arange(1, self.n_sub + 1)
+        self._rom_lo = np.array([lo for lo, _ in task.rom_deg])
+        self._rom_hi = np.array([hi for _, hi in task.rom_deg])
         self.stopped = False
         self.paused = False
         self.ended = None               # why the trial ended early without a protective stop
@@ -204,6 +206,9 @@ class TrialLoop:
             refs, rates = task.reference(taus)
             if rate != 1.0:
                 rates = rates * rate
+            # The path was checked against the limits when the task was loaded; clamping
+            # here makes "never past the limits" hold on every cycle, whatever moved tau.
+            np.clip(refs, self._rom_lo, self._rom_hi, out=refs)
             for j in range(self.n_sub):
                 world.step(refs[j], rates[j])
             self.tau = float(taus[-1])
@@ -302,6 +307,8 @@ class TrialLoop:
             "mode": cfg.mode, "resolution_deg": cfg.resolution_deg,
             "task_name": self.task.name, "task_source": self.task.source,
             "duration_s": self.duration_s,
+            "rom_deg": {"min": self._rom_lo.tolist(), "max": self._rom_hi.tolist()},
+            "discomfort_stop": cfg.discomfort_stop,
             **cfg.extra,
         }
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -91,7 +92,9 @@ class Task:
         self.clouds = tuple(clouds)
         self.rom_deg = rom_deg if rom_deg is not None else tuple(RANGES_DEG)
         self.source = str(source)
-        poses = [self.start_deg] + [np.asarray(w, dtype=float) for w in waypoints_deg]
+        #: The waypoints as the task file gives them (the path drops a repeat of the start).
+        self.waypoints_given = np.asarray(waypoints_deg, dtype=float).reshape(-1, 3)
+        poses = [self.start_deg] + list(self.waypoints_given)
         # A first waypoint equal to the start is the usual way to write the path: not a phase.
         self.waypoints_deg = np.array([p for k, p in enumerate(poses)
                                        if k == 0 or np.any(p != poses[k - 1])]).reshape(-1, 3)
@@ -190,7 +193,7 @@ class Task:
     def to_dict(self):
         """The task as a task-file dictionary (`from_dict` of it gives the same task)."""
         d = {"name": self.name, "description": self.description,
-             "start_deg": self.start_deg.tolist(), "waypoints_deg": self.waypoints_deg.tolist(),
+             "start_deg": self.start_deg.tolist(), "waypoints_deg": self.waypoints_given.tolist(),
              "speed_deg_s": self.speed_deg_s,
              "clouds": [{"center_deg": list(c.center_deg), "intensity": c.intensity} for c in self.clouds]}
         if tuple(map(tuple, self.rom_deg)) != tuple(RANGES_DEG):
@@ -366,6 +369,54 @@ def _trilinear_point(values, axes, point):
     c10 = c[1][0][0] * (1 - fz) + c[1][0][1] * fz
     c11 = c[1][1][0] * (1 - fz) + c[1][1][1] * fz
     return (c00 * (1 - fy) + c01 * fy) * (1 - fx) + (c10 * (1 - fy) + c11 * fy) * fx
+
+
+_ROM_TERM = re.compile(r"^\s*(AR|PE|SE)\s*(<=|>=)\s*([-+]?\d+(?:\.\d*)?)\s*$")
+
+
+def parse_rom(spec, base=RANGES_DEG):
+    """Operator limits from ``--rom "SE<=110,PE>=0"``: ``((lo, hi),) * 3`` for [AR, PE, SE],
+    narrowing ``base``. Raises BadInput naming the term that cannot be used."""
+    lo = [b[0] for b in base]
+    hi = [b[1] for b in base]
+    terms = [t for t in str(spec).split(",") if t.strip()]
+    if not terms:
+        raise BadInput(f"--rom: {spec!r}: expected terms like SE<=110 or PE>=0, separated by commas")
+    for term in terms:
+        m = _ROM_TERM.match(term)
+        if not m:
+            raise BadInput(f"--rom: {term.strip()!r}: expected AR, PE or SE, then <= or >=, then degrees")
+        j = COORDINATES.index(m.group(1))
+        v = float(m.group(3))
+        a_lo, a_hi = RANGES_DEG[j]
+        if not (a_lo <= v <= a_hi):
+            raise BadInput(f"--rom: {term.strip()!r}: {v:g} deg is outside the anatomical range "
+                           f"[{a_lo:g}, {a_hi:g}] of {m.group(1)}")
+        if m.group(2) == "<=":
+            hi[j] = min(hi[j], v)
+        else:
+            lo[j] = max(lo[j], v)
+        if lo[j] >= hi[j]:
+            raise BadInput(f"--rom: {spec!r}: leaves no range of {m.group(1)} ({lo[j]:g} to {hi[j]:g})")
+    return tuple(zip(lo, hi))
+
+
+def limit_task(task, limits, what="the operator's limits"):
+    """The task under narrower limits (the task's own and ``limits``, intersected); refuses,
+    naming the task file and the waypoint, a path that would leave them."""
+    own = task.rom_deg
+    both = tuple((max(a[0], b[0]), min(a[1], b[1])) for a, b in zip(own, limits))
+    poses = [("start_deg", task.start_deg)] + [(f"waypoints_deg[{k}]", w)
+                                               for k, w in enumerate(task.waypoints_given)]
+    for field, w in poses:
+        for j, c in enumerate(COORDINATES):
+            lo, hi = both[j]
+            if not (lo - 1e-9 <= w[j] <= hi + 1e-9):
+                raise TaskError(f"{task.source}: {field}: {c} = {w[j]:g} deg is outside {what} "
+                                f"[{lo:g}, {hi:g}]")
+    limited = Task.from_dict(task.to_dict(), source=task.source)
+    limited.rom_deg = both
+    return limited
 
 
 def tasks_dir():

@@ -231,3 +231,24 @@ def test_to_dict_round_trip(name):
     assert again.clouds == task.clouds and again.familiarisation == task.familiarisation
     assert again.duration_s == task.duration_s
     np.testing.assert_array_equal(again.reference_map().values, task.reference_map().values)
+
+
+def test_parse_rom_narrows_and_names_bad_terms():
+    from bullet_therapy.tasks import parse_rom
+    from bullet_therapy.errors import BadInput
+    lim = parse_rom("SE<=110, PE>=0")
+    assert lim == ((-90.0, 90.0), (0.0, 160.0), (0.0, 110.0))
+    assert parse_rom("SE<=120,SE<=100")[2] == (0.0, 100.0)
+    for bad, word in [("SE<110", "SE<110"), ("XY<=3", "XY"), ("SE<=200", "anatomical"),
+                      ("PE>=100,PE<=50", "no range"), ("", "expected")]:
+        with pytest.raises(BadInput, match=word):
+            parse_rom(bad)
+
+
+def test_limit_task_refuses_a_path_outside_the_operator_limits():
+    from bullet_therapy.tasks import limit_task, parse_rom
+    b = load_task("B")                     # rises to SE 115
+    with pytest.raises(TaskError, match=r"waypoints_deg\[2\]: SE = 115 deg is outside"):
+        limit_task(b, parse_rom("SE<=110"))
+    limited = limit_task(b, parse_rom("SE<=120,PE>=-10"))
+    assert limited.rom_deg[2] == (0.0, 120.0) and limited.rom_deg[1] == (-10.0, 160.0)
