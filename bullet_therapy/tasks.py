@@ -34,6 +34,9 @@ from .shoulder import COORDINATES, RANGES_DEG
 
 #: Time to reach cruise speed from rest (and to stop from it) on every phase.
 RAMP_S = 1.0
+#: Fastest cruise speed a task may ask for: 40 deg/s moves the elbow (L = 0.34 m) at about
+#: the robot's 0.25 m/s end-effector limit; therapy moves far slower (the paper's 3-5 deg/s).
+MAX_SPEED_DEG_S = 40.0
 
 BUILTIN_TASKS = ("A", "B", "C", "free", "fam")
 
@@ -154,8 +157,8 @@ class Task:
         speed = data["speed_deg_s"]
         if not _is_number(speed):
             fail("speed_deg_s", "expected a number")
-        if not (math.isfinite(speed) and speed > 0):
-            fail("speed_deg_s", f"must be positive and finite, got {speed!r}")
+        if not (math.isfinite(speed) and 0 < speed <= MAX_SPEED_DEG_S):
+            fail("speed_deg_s", f"must be in (0, {MAX_SPEED_DEG_S:g}] deg/s, got {speed!r}")
 
         clouds_raw = data["clouds"]
         if not isinstance(clouds_raw, list):
