@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import copy
 import io
 import json
 import random
@@ -114,11 +115,11 @@ def fuzz_tasks(cases, seed=0):
             if r < 0.2:
                 data.pop(key, None)
             elif r < 0.8:
-                data[key] = rng.choice(_JUNK)
+                data[key] = copy.deepcopy(rng.choice(_JUNK))
             elif key in data and isinstance(data[key], list) and data[key]:
                 inner = data[key]
                 i = rng.randrange(len(inner))
-                inner[i] = rng.choice(_JUNK + [[rng.uniform(-300, 300) for _ in range(3)]])
+                inner[i] = copy.deepcopy(rng.choice(_JUNK + [[rng.uniform(-300, 300) for _ in range(3)]]))
         try:
             Task.from_dict(data, source="fuzz.json")
             out.accepted += 1
