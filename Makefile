@@ -9,11 +9,11 @@ STAMP   = $(VENV)/.stamp-install
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet ".[test]"
+	$(PY) -m pip install --quiet ".[test,sounddevice]"
 	@# simpleaudio has no Linux wheel and needs the ALSA headers; the program works without it.
-	@$(PY) -m pip install --quiet "simpleaudio>=1.0.4" >/dev/null 2>&1 \
+	@$(PY) -m pip install --quiet ".[audio]" >/dev/null 2>&1 \
 	  && echo "audio: simpleaudio installed" \
-	  || echo "audio: simpleaudio not installed (needs libasound2-dev: sudo apt-get install libasound2-dev, then make setup); beeps fall back to wav/none"
+	  || echo "audio: simpleaudio not installed (needs libasound2-dev: sudo apt-get install libasound2-dev, then rm .venv/.stamp-install; make setup); sounddevice (needs libportaudio2) or wav/none still work"
 	touch $(STAMP)
 
 setup: $(STAMP)

@@ -11,7 +11,6 @@ import sys
 import time
 from pathlib import Path
 
-from .beeps import render_track, write_wav
 from .cli import EXIT_OK, EXIT_PROTECTIVE_STOP, UsageError
 from .inputs import SimInput
 from .progress import ProgressBar
@@ -24,15 +23,26 @@ def _not_yet(option, issue):
     raise UsageError(f"bullet-therapy: {option} is not built yet in this version ({issue})")
 
 
-def resolve_audio(choice):
-    """The audio backend actually used for ``--audio CHOICE``; says why on stderr if it differs."""
-    if choice in ("wav", "none"):
-        return choice
-    if choice == "auto":
-        print("audio: no live sound backend in this version: beeps are scheduled and logged "
-              "only (use --audio wav for a track)", file=sys.stderr)
-        return "none"
-    _not_yet(f"--audio {choice}", "the audio issue")
+LIVE_AUDIO = ("simpleaudio", "sounddevice")
+
+
+def open_trial_audio(choice, realtime):
+    """The audio sink for ``--audio CHOICE`` and whether the trial must then run on the wall
+    clock; prints on stderr, in one line, when sound falls back to none and why.
+
+    Beeps played faster than real time mean nothing, so an accelerated headless trial takes
+    ``auto`` as ``none``, and naming a live backend makes the trial run in real time.
+    """
+    from .audio import open_audio
+
+    if choice == "auto" and not realtime:
+        print("audio: a headless trial runs faster than real time, so the beeps are scheduled "
+              "and logged only (--realtime to hear them, --audio wav for a track)", file=sys.stderr)
+        choice = "none"
+    sink, message = open_audio(choice)
+    if message:
+        print(message, file=sys.stderr)
+    return sink, realtime or sink.name in LIVE_AUDIO
 
 
 def trial_options(**overrides):
@@ -91,10 +101,9 @@ def open_input(args):
 
 
 def save_trial(loop, out_dir):
-    """Write the session file (and the WAV track for ``--audio wav``); returns the path.
-
-    With a journal the file takes the run the journal reserved, and replaces the journal.
-    """
+    """Write the session file (and, with the ``wav`` sink, ``<stem>.wav`` beside it); returns
+    ``(path, arrays)``. With a journal the file takes the run the journal reserved and
+    replaces the journal."""
     arrays, metadata = loop.result()
     cfg = loop.config
     if loop.journal is not None:
@@ -103,9 +112,11 @@ def save_trial(loop, out_dir):
         loop.journal.close(remove=True)
     else:
         path = write_new_session(out_dir, cfg.participant, loop.task.label, arrays, metadata, run=cfg.run)
-    if cfg.audio == "wav":
+    if loop.audio is not None:
         duration = float(arrays["t"][-1]) if len(arrays["t"]) else 0.0
-        write_wav(path.with_suffix(".wav"), render_track(arrays["beep_onsets"], duration))
+        if loop.audio.name == "wav":
+            loop.audio.save(path.with_suffix(".wav"), duration)   # sample 0 = session time 0
+        loop.audio.close(duration)
     return path, arrays
 
 
@@ -118,9 +129,12 @@ def run_trial(args):
     realtime = args.realtime or args.pybullet_gui or not isinstance(loop.source, SimInput)
     try:
         loop.begin()
-        loop.config.audio = resolve_audio(args.audio)   # after the path check: one line for a refusal
-        bar = ProgressBar(f"task {loop.task.label}", 100.0, " %")
+        # After the path check, so that a refused task is the only line on stderr.
+        loop.audio, realtime = open_trial_audio(args.audio, realtime)
+        loop.config.audio = loop.audio.name
         wall0 = time.perf_counter()
+        loop.audio.start(wall0)
+        bar = ProgressBar(f"task {loop.task.label}", 100.0, " %")
         step = max(1, int(round(0.1 / loop.config.t_s)))
         while not loop.done:
             loop.advance(step)

@@ -242,7 +242,9 @@ class TrialLoop:
             i_ref = float(fam.level(t))
             i_beep = i_ref if i_ref == i_ref else self._last_input
         onsets = self.beeps.step(t, i_beep)
-        if onsets and self.audio is not None:
+        # The next onset is known as soon as a beep has ended: telling the sink then lets a
+        # backend with latency start the beep ahead of time.
+        if self.audio is not None and (onsets or self.beeps.next_onset is not None):
             self.audio.schedule(onsets, self.beeps.next_onset)
         self.source.observe(t, i_ref, onsets)
         i = self.source.read(t)

@@ -53,6 +53,12 @@ def test_unplug_and_replug_during_a_trial(tmp_path, monkeypatch):
     ok = np.isfinite(i)
     np.testing.assert_allclose(i[ok][10:], 700 / 1023, atol=1e-9)
     assert s.metadata["input"] == f"serial:{board.path}" or s.metadata["input"].startswith("serial:")
-    # The trial kept its full length, and the map is the finite samples only.
-    assert abs(s.t[-1] - 7.66) < 1e-9       # 20 deg at 3 deg/s plus the 1 s of ramps, sampled at 0.01 s
+    # The robot held while the input was stale (after 200 ms of fault) and then finished its
+    # path (20 deg at 3 deg/s plus the 1 s of ramps = 7.67 s of task time).
+    ref_pe = s.alpha_ref_deg[:, 1]
+    stale = (s.t > t_fault + 0.25) & (s.t < t_back)
+    assert np.ptp(ref_pe[stale]) < 1e-9
+    assert s.t[-1] > 7.66 + (t_back - t_fault) - 0.3
+    assert ref_pe[-1] == 20.0
+    # The map is the finite samples only.
     np.testing.assert_array_equal(s.map, DiscomfortMap.from_samples(s.alpha_hat_deg, i).values)
