@@ -19,12 +19,12 @@ Example
 from __future__ import annotations
 
 import math
-import os
-import tempfile
 import wave
 from pathlib import Path
 
 import numpy as np
+
+from .atomic import atomic_file
 
 __all__ = [
     "TONE_HZ",
@@ -245,21 +245,10 @@ def write_wav(path, track, sample_rate: int = SAMPLE_RATE) -> Path:
     track = np.asarray(track)
     if track.ndim != 1 or track.dtype != np.int16:
         raise ValueError(f"{path}: track: expected a 1-D int16 array, got {track.dtype} {track.shape}")
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            with wave.open(f, "wb") as w:
-                w.setnchannels(1)
-                w.setsampwidth(2)
-                w.setframerate(sample_rate)
-                w.writeframes(track.astype("<i2").tobytes())
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    with atomic_file(path, "wb") as f:
+        with wave.open(f, "wb") as w:
+            w.setnchannels(1)
+            w.setsampwidth(2)
+            w.setframerate(sample_rate)
+            w.writeframes(track.astype("<i2").tobytes())
     return path

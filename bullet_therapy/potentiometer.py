@@ -46,12 +46,12 @@ import math
 import os
 import re
 import sys
-import tempfile
 import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from .atomic import atomic_file
 from .errors import BadInput
 from .inputs import InputSource
 
@@ -304,20 +304,9 @@ def save_calibration(key, calibration, path=None, **info):
     doc = {"schema": CALIBRATION_SCHEMA, "boards": boards}
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".calibration-", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as f:
-                json.dump(doc, f, indent=2, sort_keys=True)
-                f.write("\n")
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            try:
-                os.unlink(tmp)
-            except OSError:
-                pass
-            raise
+        with atomic_file(path, "w", encoding="utf-8") as f:
+            json.dump(doc, f, indent=2, sort_keys=True)
+            f.write("\n")
     except OSError as e:
         raise BadInput(f"{path}: cannot write the calibration file ({e.strerror or e})") from None
     return path
