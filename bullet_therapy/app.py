@@ -82,7 +82,10 @@ def build_trial(args, source=None):
                            hold_timeout_s=args.hold_timeout if getattr(args, "headless", False) else None)
     from .world import TherapyWorld  # PyBullet is heavy: imported only when a trial runs
 
-    world = TherapyWorld(side=args.side, gui=args.pybullet_gui, seed=args.seed)
+    # The trial's seed drives the simulated participant; the world's only picks IK restarts
+    # for its posture before settling (which re-solves it from the checked path), so it is
+    # fixed, and a new world for the same set-up is quick (see world._ik_restarts).
+    world = TherapyWorld(side=args.side, gui=args.pybullet_gui, seed=0)
     return TrialLoop(task, world, source, config, journal_dir=args.out)
 
 

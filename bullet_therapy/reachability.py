@@ -184,9 +184,15 @@ def _follow(dense, q0, side, placement, tie, upper_arm_m):
     return qs, margins, None
 
 
+_CHECKED = {}          # memo of check_path: (arguments) -> joint path; it is deterministic
+
+
 def check_path(path_deg, side="left", placement=None, tie=BraceTie(), upper_arm_m=UPPER_ARM_M,
                margin_deg=MARGIN_DEG, q_start=None, max_step_deg=1.0, candidates=8):
     """Check that the robot can follow a whole shoulder-space path, before anything moves.
+
+    Memoised: a study asks the same question for every repetition of a task (about 1 s of
+    IK each time), and the answer depends on the arguments alone.
 
     ``path_deg``: (M, 3) states [AR, PE, SE] (waypoints or a sampled trajectory; the path
     between consecutive states is checked every ``max_step_deg``). The IK is followed along
@@ -196,6 +202,20 @@ def check_path(path_deg, side="left", placement=None, tie=BraceTie(), upper_arm_
     unreachable state (index in the given path, the state, and the margin found there) or
     ValueError for a state outside the anatomical ranges.
     """
+    a = np.ascontiguousarray(np.asarray(path_deg, dtype=float))
+    qs_key = None if q_start is None else np.asarray(q_start, dtype=float).tobytes()
+    key = (a.shape, a.tobytes(), side, repr(placement), repr(tie), float(upper_arm_m),
+           float(margin_deg), qs_key, float(max_step_deg), int(candidates))
+    if key not in _CHECKED:
+        if len(_CHECKED) > 64:
+            _CHECKED.clear()
+        _CHECKED[key] = _check_path(a, side, placement, tie, upper_arm_m, margin_deg, q_start,
+                                    max_step_deg, candidates)
+    return _CHECKED[key].copy()
+
+
+def _check_path(path_deg, side, placement, tie, upper_arm_m, margin_deg, q_start, max_step_deg,
+                candidates):
     placement = Placement.default(side) if placement is None else placement
     path = check_state(np.atleast_2d(np.asarray(path_deg, dtype=float)), what="task path")
     dense, src = densify(path, max_step_deg)

@@ -1027,8 +1027,21 @@ class TherapyWorld:
             pass
 
 
+_IK_FOUND = {}         # memo of _ik_restarts: deterministic in its arguments
+
+
 def _ik_restarts(p_f, R_f, seed=0, restarts=24):
-    """Distinct IK solutions of a flange pose, best joint margin first."""
+    """Distinct IK solutions of a flange pose, best joint margin first (memoised: every new
+    world solves its start pose with it, about 0.6 s)."""
+    key = (np.asarray(p_f, dtype=float).tobytes(), np.asarray(R_f, dtype=float).tobytes(), seed, restarts)
+    if key not in _IK_FOUND:
+        if len(_IK_FOUND) > 64:
+            _IK_FOUND.clear()
+        _IK_FOUND[key] = _ik_restarts_uncached(p_f, R_f, seed, restarts)
+    return [(q.copy(), m) for q, m in _IK_FOUND[key]]
+
+
+def _ik_restarts_uncached(p_f, R_f, seed, restarts):
     rng = np.random.default_rng(seed)
     from .reachability import _seeds
     found = []
