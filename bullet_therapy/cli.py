@@ -143,8 +143,15 @@ def build_parser():
 
     p = sub.add_parser("analyze", help="Table I and figures from a folder of sessions",
                        description="Scores, Table I, Figs. 6-7 and delay-compensated maps.")
-    p.add_argument("dir", metavar="DIR")
-    p.add_argument("--out", required=True, metavar="REPORT_DIR")
+    p.add_argument("dir", metavar="DIR", help="folder of session files (searched recursively)")
+    p.add_argument("--out", required=True, metavar="REPORT_DIR",
+                   help="where table1.csv/.md, the figures and the delay-compensated copies go")
+    p.add_argument("--fig4", nargs="*", default=None, metavar="FILE",
+                   help="also a Fig. 4-style figure per trial: all trials, or those whose file name "
+                        "contains one of the given parts")
+    p.add_argument("--delay-source", choices=("response", "fam"), default="response",
+                   help="delay to compensate: each trial's own response delay, or the participant's "
+                        "from their familiarisation file. Default: response")
 
     p = sub.add_parser("replay", help="play a recorded trial back in the GUI")
     p.add_argument("file", metavar="FILE.npz")
@@ -177,6 +184,21 @@ def _cmd_trial(args):
     return app.run_trial(args)
 
 
+def _cmd_study(args):
+    from .study import run_study
+    return run_study(args)
+
+
+def _cmd_analyze(args):
+    from .analysis import run_analyze
+    return run_analyze(args)
+
+
+def _cmd_export(args):
+    from .export import run_export
+    return run_export(args)
+
+
 def _cmd_recover(args):
     from .journal import run_recover_command
     return run_recover_command(args)
@@ -190,12 +212,12 @@ def _cmd_calibrate(args):
 HANDLERS = {
     "gui": _cmd_gui,
     "trial": _cmd_trial,
-    "study": _not_yet("study"),
-    "analyze": _not_yet("analyze"),
+    "study": _cmd_study,
+    "analyze": _cmd_analyze,
     "replay": _not_yet("replay"),
     "recover": _cmd_recover,
     "calibrate": _cmd_calibrate,
-    "export": _not_yet("export"),
+    "export": _cmd_export,
 }
 
 

@@ -59,8 +59,7 @@ def test_bad_task_file_one_line_exit_2(tmp_path):
     assert not list(tmp_path.glob("*.npz"))
 
 
-@pytest.mark.parametrize("args", [["analyze", "x", "--out", "y"], ["replay", "f.npz"],
-                                  ["export", "f.npz", "--csv"]])
+@pytest.mark.parametrize("args", [["replay", "f.npz"]])
 def test_later_subcommands_say_not_yet_built(args):
     r = run(*args)
     assert r.returncode == 2 and "not yet built" in r.stderr and "Traceback" not in r.stderr

@@ -1,0 +1,670 @@
+"""The study's analysis: Table I, Figs. 4, 6 and 7, response delays, delay-compensated maps.
+
+``bullet-therapy analyze DIR --out REPORT`` reads every session file under ``DIR`` (searched
+recursively, so a study's ``sub-*/`` folders are found; files that are not ``.npz`` are
+ignored, a broken ``.npz`` is named in one line on stderr and skipped) and writes, under
+``REPORT``:
+
+- ``table1.csv``, ``table1.md``: per task, the mean and sample standard deviation (ddof = 1,
+  `metrics.mean_std`) of the trials' *stored* intensity and map scores (paper Table I), the
+  mean response delay, and the same statistics for the delay-compensated copies; extra
+  columns after the required ones: the compensated intensity score and the map score with
+  the participant's familiarisation gain also divided out (see below);
+- ``delays.csv``: one row per trial: its response delay (`metrics.response_delay`), the
+  participant's familiarisation delay and gain, and the raw and compensated scores;
+- ``fig6.png``/``.pdf``: the average drawn map per task (maximum over AR: AR is locked at 0
+  and 0 is not a 4-deg grid node) above its reference map, with the path and its numbered
+  phases; ``fig7.png``/``.pdf``: mean and spread (one standard deviation) of the input and
+  the reference intensity over normalised trial time;
+- ``compensated/<same relative path>.npz``: each reference trial again as a FULL session
+  file whose map and scores are rebuilt from the intensity at ``t + delay`` (DESIGN.md
+  section 3, ``delay_compensation_s`` in its metadata): the paper's Discussion asks that the
+  delay "be effectively identified and eliminated in our maps";
+- ``fig4/<stem>.png``/``.pdf`` on request: a Fig. 4-style figure of a trial (map snapshots
+  over time, the input i(t), PE and SE over time);
+- ``report.md``: the table, what compensation and gain correction did, what was skipped.
+
+Gain correction: the familiarisation trial measures how much a participant presses for a
+heard level (``gain``, `metrics.familiarisation_summary`); dividing the shifted input by it
+(clipped to 1) removes the systematic underestimation too. Such a map is no longer "the
+input drawn with eqs. 2-4", so it is reported as a score only, never written as a session
+file.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .cli import EXIT_OK, EXIT_USAGE, UsageError
+from .discomfort_map import DiscomfortMap
+from .metrics import intensity_score, map_score, mean_std, response_delay
+from .session_file import SessionFileError, read_session, write_session
+
+__all__ = ["TABLE1_COLUMNS", "TrialResult", "Report", "compensated_intensity", "rebuild_map",
+           "compensate", "find_sessions", "analyze", "run_analyze", "write_fig4",
+           "phase_waypoints"]
+
+TABLE1_COLUMNS = ("task", "n_trials", "intensity_score_mean", "intensity_score_std",
+                  "map_score_mean", "map_score_std", "delay_s_mean",
+                  "map_score_compensated_mean", "map_score_compensated_std")
+#: Columns after the required ones (beyond the paper).
+TABLE1_EXTRA = ("intensity_score_compensated_mean", "map_score_gain_corrected_mean",
+                "map_score_gain_corrected_std")
+DELAY_COLUMNS = ("file", "participant", "task", "run", "n_samples", "duration_s",
+                 "intensity_score", "map_score", "delay_s", "fam_delay_s", "fam_gain",
+                 "delay_compensation_s", "intensity_score_compensated", "map_score_compensated",
+                 "map_score_gain_corrected", "compensated_file")
+DELAY_SOURCES = ("response", "fam")
+_TASK_ORDER = ("A", "B", "C")
+
+
+# --------------------------------------------------------------------------- the core
+
+def compensated_intensity(t, intensity, delay_s):
+    """``intensity`` linearly interpolated at ``t + delay_s`` (NaN past the end, and next
+    to a NaN sample): what the participant meant at ``t`` if they answer ``delay_s`` late
+    (DESIGN.md section 3)."""
+    t = np.asarray(t, dtype=float)
+    x = np.asarray(intensity, dtype=float)
+    if t.shape != x.shape or t.ndim != 1:
+        raise ValueError("compensated_intensity: t and intensity must be 1-D of one length")
+    d = float(delay_s)
+    if not math.isfinite(d):
+        raise ValueError(f"compensated_intensity: delay_s must be finite, got {delay_s!r}")
+    if len(t) == 0:
+        return x.copy()
+    if d == 0.0:
+        return x.copy()
+    q = t + d
+    out = np.interp(q, t, x)       # NaN neighbours make NaN, as they should
+    out[(q > t[-1] + 1e-9) | (q < t[0] - 1e-9)] = np.nan
+    return out
+
+
+def rebuild_map(arrays, metadata, intensity=None):
+    """The map a session file must hold: its ``alpha_hat_deg`` paired with its intensity
+    at ``t + delay_compensation_s``, drawn with eqs. 2-4 on the file's grid and widths.
+    ``intensity`` overrides the (already shifted) intensity to draw."""
+    ar = np.asarray(arrays["ar_deg"], dtype=float)
+    resolution = float(metadata.get("resolution_deg", ar[1] - ar[0] if len(ar) > 1 else 4.0))
+    if intensity is None:
+        intensity = compensated_intensity(arrays["t"], arrays["intensity"],
+                                          float(metadata.get("delay_compensation_s", 0.0)))
+    m = DiscomfortMap.from_samples(arrays["alpha_hat_deg"], intensity, resolution,
+                                   tuple(metadata.get("widths_deg", (60.0, 25.0, 25.0))))
+    return m.values
+
+
+def compensate(session, delay_s, source="response_delay"):
+    """A full session (``arrays, metadata``) of ``session`` with its delay removed.
+
+    The logged samples are kept as they are; ``delay_compensation_s`` is set, and the map,
+    the intensity score and the map score are rebuilt from the intensity at ``t + delay``.
+    """
+    arrays = {k: np.array(v, copy=True) for k, v in session.arrays.items()}
+    metadata = json.loads(json.dumps(session.metadata))
+    metadata["delay_compensation_s"] = float(delay_s)
+    metadata["compensation"] = {"source": source, "of": str(session.path),
+                                "delay_s": float(delay_s)}
+    shifted = compensated_intensity(arrays["t"], arrays["intensity"], delay_s)
+    arrays["map"] = rebuild_map(arrays, metadata, shifted)
+    threshold = float(metadata.get("support_threshold", 0.01))
+    arrays["intensity_score"] = np.float64(intensity_score(arrays["reference_intensity"], shifted))
+    arrays["map_score"] = np.float64(map_score(arrays["map"], arrays["reference_map"], threshold))
+    return arrays, metadata
+
+
+def _has_reference(s):
+    return bool(np.any(s.reference_map > 0)) and bool(np.any(np.isfinite(s.reference_intensity)))
+
+
+def phase_waypoints(alpha_ref_deg, t_s=0.01, still_fraction=0.05):
+    """The turning points of a logged reference path (the robot stops at each waypoint:
+    trapezoidal profile): start, every stop, end; rows [AR, PE, SE]."""
+    a = np.asarray(alpha_ref_deg, dtype=float)
+    a = a[np.all(np.isfinite(a), axis=1)]
+    if len(a) < 3:
+        return a
+    speed = np.linalg.norm(np.diff(a, axis=0), axis=1) / t_s
+    if not np.any(speed > 0):
+        return a[:1]
+    still = speed < still_fraction * speed.max()
+    points = [a[0]]
+    k = 0
+    while k < len(still):
+        if still[k]:
+            j = k
+            while j < len(still) and still[j]:
+                j += 1
+            mid = a[(k + j) // 2 + 1]
+            if np.linalg.norm(mid - points[-1]) > 1.0:
+                points.append(mid)
+            k = j
+        else:
+            k += 1
+    if np.linalg.norm(a[-1] - points[-1]) > 1.0:
+        points.append(a[-1])
+    return np.array(points)
+
+
+# --------------------------------------------------------------------------- reading
+
+def find_sessions(root, exclude=()):
+    """Every ``*.npz`` under ``root`` (recursively, sorted), outside the ``exclude`` folders."""
+    root = Path(root)
+    ex = [Path(e).resolve() for e in exclude]
+    out = []
+    for p in sorted(root.rglob("*.npz")):
+        if p.name.startswith("."):
+            continue
+        rp = p.resolve()
+        if any(rp == e or e in rp.parents for e in ex):
+            continue
+        if p.is_file():
+            out.append(p)
+    return out
+
+
+@dataclass
+class TrialResult:
+    """What the analysis found for one reference trial."""
+
+    path: Path
+    rel: str
+    participant: str
+    task: str
+    run: int
+    n_samples: int
+    duration_s: float
+    intensity_score: float
+    map_score: float
+    delay_s: float
+    fam_delay_s: float = float("nan")
+    fam_gain: float = float("nan")
+    delay_compensation_s: float = float("nan")
+    intensity_score_compensated: float = float("nan")
+    map_score_compensated: float = float("nan")
+    map_score_gain_corrected: float = float("nan")
+    compensated_file: str = ""
+
+
+@dataclass
+class Report:
+    """What `analyze` did: the trials, the table rows, the files written, what was skipped."""
+
+    out: Path
+    trials: list = field(default_factory=list)
+    table: list = field(default_factory=list)
+    skipped: list = field(default_factory=list)      # (path, one-line reason)
+    derived: list = field(default_factory=list)      # compensated copies found in DIR
+    other: list = field(default_factory=list)        # valid sessions without a reference
+    files: list = field(default_factory=list)
+    n_valid: int = 0
+
+
+def _fam_info(sessions):
+    """participant -> (delay_s, gain) from their (first) familiarisation file."""
+    info = {}
+    for s in sorted(sessions, key=lambda s: (str(s.metadata.get("participant")), s.metadata.get("run", 0))):
+        fam = s.metadata.get("familiarisation")
+        pid = str(s.metadata.get("participant"))
+        if isinstance(fam, dict) and pid not in info:
+            d, g = fam.get("delay_s"), fam.get("gain")
+            info[pid] = (float(d) if isinstance(d, (int, float)) else float("nan"),
+                         float(g) if isinstance(g, (int, float)) else float("nan"))
+    return info
+
+
+def _task_key(label):
+    return (_TASK_ORDER.index(label) if label in _TASK_ORDER else len(_TASK_ORDER), label)
+
+
+# --------------------------------------------------------------------------- writing
+
+def _atomic_bytes(path, data):
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    return path
+
+
+def _fmt(x, digits=6):
+    if isinstance(x, str):
+        return x
+    if x is None:
+        return ""
+    if isinstance(x, (int, np.integer)) and not isinstance(x, bool):
+        return str(int(x))
+    x = float(x)
+    return "" if not math.isfinite(x) else f"{x:.{digits}g}"
+
+
+def _write_csv(path, columns, rows):
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(columns)
+    for r in rows:
+        w.writerow([_fmt(r[c]) for c in columns])
+    return _atomic_bytes(path, buf.getvalue().encode("utf-8"))
+
+
+def _md_table(columns, rows, digits=3):
+    def cell(v):
+        if isinstance(v, str):
+            return v
+        if isinstance(v, (int, np.integer)):
+            return str(int(v))
+        return "n/a" if v is None or not math.isfinite(float(v)) else f"{float(v):.{digits}f}"
+    lines = ["| " + " | ".join(columns) + " |", "|" + "|".join("---" for _ in columns) + "|"]
+    for r in rows:
+        lines.append("| " + " | ".join(cell(r[c]) for c in columns) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _save_figure(fig, out, stem):
+    paths = []
+    for ext in ("png", "pdf"):
+        p = Path(out) / f"{stem}.{ext}"
+        buf = io.BytesIO()
+        fig.savefig(buf, format=ext, dpi=150 if ext == "png" else None, bbox_inches="tight")
+        _atomic_bytes(p, buf.getvalue())
+        paths.append(p)
+    return paths
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg", force=True)
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _extent(pe, se):
+    hp = (pe[1] - pe[0]) / 2 if len(pe) > 1 else 1.0
+    hs = (se[1] - se[0]) / 2 if len(se) > 1 else 1.0
+    return [pe[0] - hp, pe[-1] + hp, se[0] - hs, se[-1] + hs]
+
+
+def _draw_path(ax, alpha_ref, t_s, colour="tab:cyan"):
+    """The reference path in PE x SE with arrows and numbered phases (paper Fig. 6)."""
+    a = np.asarray(alpha_ref, dtype=float)
+    ok = np.all(np.isfinite(a), axis=1)
+    a = a[ok]
+    if len(a) < 2:
+        return
+    ax.plot(a[:, 1], a[:, 2], color=colour, lw=1.2)
+    wp = phase_waypoints(a, t_s)
+    for k in range(len(wp) - 1):
+        p0, p1 = wp[k, 1:], wp[k + 1, 1:]
+        mid = p0 + 0.55 * (p1 - p0)
+        d = p1 - p0
+        n = np.linalg.norm(d)
+        if n < 1e-9:
+            continue
+        ax.annotate("", xy=mid + 0.08 * d, xytext=mid - 0.08 * d,
+                    arrowprops=dict(arrowstyle="-|>", color=colour, lw=1.5))
+        normal = np.array([-d[1], d[0]]) / n
+        pos = mid + 5.0 * normal
+        ax.text(pos[0], pos[1], str(k + 1), color=colour, fontsize=9, fontweight="bold",
+                ha="center", va="center")
+
+
+def _view_limits(maps, pe, se, paths, pad=12.0):
+    """A PE x SE window around where the maps are non-zero and the paths run."""
+    mask = np.zeros((len(pe), len(se)), dtype=bool)
+    for m in maps:
+        mask |= m > 0.01
+    pts = [np.column_stack([pe[np.nonzero(mask)[0]], se[np.nonzero(mask)[1]]])] if mask.any() else []
+    for a in paths:
+        a = np.asarray(a, dtype=float)
+        a = a[np.all(np.isfinite(a), axis=1)]
+        if len(a):
+            pts.append(a[:, 1:])
+    if not pts:
+        return (pe[0], pe[-1]), (se[0], se[-1])
+    p = np.concatenate(pts)
+    return ((max(p[:, 0].min() - pad, pe[0]), min(p[:, 0].max() + pad, pe[-1])),
+            (max(p[:, 1].min() - pad, se[0]), min(p[:, 1].max() + pad, se[-1])))
+
+
+def write_fig6(groups, out):
+    """Fig. 6: per task, the average drawn map (max over AR) above the reference map."""
+    plt = _pyplot()
+    labels = sorted(groups, key=_task_key)
+    fig, axes = plt.subplots(2, len(labels), figsize=(4.2 * len(labels), 7.4), squeeze=False,
+                             constrained_layout=True)
+    im = None
+    for j, label in enumerate(labels):
+        sessions = groups[label]
+        s0 = sessions[0]
+        pe, se = s0.pe_deg, s0.se_deg
+        drawn = np.mean([s.map.max(axis=0) for s in sessions], axis=0)
+        ref = np.mean([s.reference_map.max(axis=0) for s in sessions], axis=0)
+        t_s = float(s0.metadata.get("t_s", 0.01))
+        xlim, ylim = _view_limits([drawn, ref], pe, se, [s0.alpha_ref_deg])
+        for i, (m, title) in enumerate(((drawn, f"{label}: average drawn map (n = {len(sessions)})"),
+                                        (ref, f"{label}: reference map"))):
+            ax = axes[i, j]
+            im = ax.imshow(m.T, origin="lower", extent=_extent(pe, se), cmap="hot", vmin=0, vmax=1,
+                           interpolation="bilinear", aspect="auto")
+            _draw_path(ax, s0.alpha_ref_deg, t_s)
+            ax.set_xlim(*xlim)
+            ax.set_ylim(*ylim)
+            ax.set_title(title, fontsize=10)
+            ax.set_xlabel("PE (deg)")
+            ax.set_ylabel("SE (deg)")
+    fig.suptitle("Fig. 6: discomfort maps, maximum over AR (AR locked at 0); the robot's path "
+                 "with its numbered phases", fontsize=11)
+    if im is not None:
+        fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.6, label="discomfort")
+    paths = _save_figure(fig, out, "fig6")
+    plt.close(fig)
+    return paths
+
+
+def write_fig7(groups, out, n_points=201):
+    """Fig. 7: mean and spread of input and reference intensity over normalised time."""
+    plt = _pyplot()
+    labels = sorted(groups, key=_task_key)
+    fig, axes = plt.subplots(1, len(labels), figsize=(4.5 * len(labels), 3.8), squeeze=False,
+                             constrained_layout=True)
+    u = np.linspace(0.0, 1.0, n_points)
+    for j, label in enumerate(labels):
+        ax = axes[0, j]
+        inp, ref = [], []
+        for s in groups[label]:
+            t = s.t
+            if len(t) < 2 or t[-1] <= t[0]:
+                continue
+            x = (t - t[0]) / (t[-1] - t[0])
+            for series, out_list in ((s.intensity, inp), (s.reference_intensity, ref)):
+                y = np.asarray(series, dtype=float)
+                ok = np.isfinite(y)
+                out_list.append(np.interp(u, x[ok], y[ok]) if ok.sum() >= 2 else np.full_like(u, np.nan))
+        for data, colour, name in ((ref, "tab:blue", "reference"), (inp, "tab:red", "input (button)")):
+            if not data:
+                continue
+            d = np.array(data)
+            mean = np.nanmean(d, axis=0)
+            sd = np.nanstd(d, axis=0, ddof=1) if len(d) > 1 else np.zeros_like(mean)
+            ax.fill_between(u, np.clip(mean - sd, 0, 1), np.clip(mean + sd, 0, 1), color=colour, alpha=0.2, lw=0)
+            ax.plot(u, mean, color=colour, lw=1.5, label=f"{name}, mean ± 1 sd")
+        ax.set_title(f"{label} (n = {len(groups[label])})", fontsize=10)
+        ax.set_xlabel("normalised time")
+        ax.set_ylim(-0.02, 1.02)
+        ax.set_xlim(0, 1)
+        if j == 0:
+            ax.set_ylabel("discomfort intensity")
+            ax.legend(fontsize=8, loc="upper left")
+    fig.suptitle("Fig. 7: input and reference intensity over normalised trial time", fontsize=11)
+    paths = _save_figure(fig, out, "fig7")
+    plt.close(fig)
+    return paths
+
+
+def write_fig4(session, out, n_snapshots=5, stem=None):
+    """A Fig. 4-style figure of one trial: the map drawn so far at ``n_snapshots`` times (max
+    over AR; the current state a filled red dot, the previous snapshots' states hollow
+    circles), the input i(t), and PE and SE over time. Returns the files written."""
+    plt = _pyplot()
+    s = session
+    t, alpha, x = s.t, s.alpha_hat_deg, s.intensity
+    meta = s.metadata
+    n = len(t)
+    if n == 0:
+        raise ValueError(f"{s.path}: no samples to draw")
+    idx = np.unique(np.linspace(0, n - 1, n_snapshots + 1).round().astype(int)[1:])
+    ar = s.ar_deg
+    resolution = float(meta.get("resolution_deg", ar[1] - ar[0] if len(ar) > 1 else 4.0))
+    m = DiscomfortMap(resolution, tuple(meta.get("widths_deg", (60.0, 25.0, 25.0))))
+    shifted = compensated_intensity(t, x, float(meta.get("delay_compensation_s", 0.0)))
+    snaps = []
+    k0 = 0
+    for k in idx:
+        for a, i in zip(alpha[k0:k + 1].tolist(), shifted[k0:k + 1].tolist()):
+            if i == i and i > 0:
+                m.update(a, i)
+        k0 = k + 1
+        snaps.append(m.max_over_ar().copy())
+    pe, se = s.pe_deg, s.se_deg
+    fig = plt.figure(figsize=(3.2 * len(idx), 8.4), constrained_layout=True)
+    gs = fig.add_gridspec(3, len(idx), height_ratios=[2.2, 1, 1])
+    xlim, ylim = _view_limits(snaps[-1:] + [s.reference_map.max(axis=0)], pe, se, [alpha])
+    for j, (k, snap) in enumerate(zip(idx, snaps)):
+        ax = fig.add_subplot(gs[0, j])
+        ax.imshow(snap.T, origin="lower", extent=_extent(pe, se), cmap="hot", vmin=0, vmax=1,
+                  interpolation="bilinear", aspect="auto")
+        for kk in idx[:j]:
+            ax.plot(alpha[kk, 1], alpha[kk, 2], "o", mfc="none", mec="tab:red", ms=7)
+        ax.plot(alpha[k, 1], alpha[k, 2], "o", color="tab:red", ms=7)
+        ax.set_xlim(*xlim)
+        ax.set_ylim(*ylim)
+        ax.set_title(f"t = {t[k]:.1f} s", fontsize=10)
+        ax.set_xlabel("PE (deg)")
+        if j == 0:
+            ax.set_ylabel("SE (deg)")
+    ax_i = fig.add_subplot(gs[1, :])
+    ax_i.plot(t, x, color="tab:red", lw=1.2, label="input i(t)")
+    if np.any(np.isfinite(s.reference_intensity)):
+        ax_i.plot(t, s.reference_intensity, color="tab:blue", lw=1.0, alpha=0.7, label="reference")
+    for k in idx:
+        ax_i.axvline(t[k], color="grey", lw=0.6, ls=":")
+    ax_i.set_ylabel("intensity")
+    ax_i.set_ylim(-0.02, 1.02)
+    ax_i.set_xlim(t[0], t[-1])
+    ax_i.legend(fontsize=8, loc="upper right")
+    ax_a = fig.add_subplot(gs[2, :], sharex=ax_i)
+    ax_a.plot(t, alpha[:, 1], label="PE")
+    ax_a.plot(t, alpha[:, 2], label="SE")
+    for k in idx:
+        ax_a.axvline(t[k], color="grey", lw=0.6, ls=":")
+    ax_a.set_xlabel("time (s)")
+    ax_a.set_ylabel("angle (deg)")
+    ax_a.legend(fontsize=8, loc="upper right")
+    fig.suptitle(f"{s.path.name}: the map as it was drawn (max over AR), the input, PE and SE "
+                 "(AR locked at 0)", fontsize=11)
+    paths = _save_figure(fig, out, stem or s.path.stem)
+    plt.close(fig)
+    return paths
+
+
+# --------------------------------------------------------------------------- the command
+
+def _selected(path, selectors):
+    if selectors is None:
+        return False
+    if len(selectors) == 0:
+        return True
+    name = Path(path).name
+    return any(sel in name or sel == str(path) for sel in selectors)
+
+
+def analyze(directory, out, fig4=None, delay_source="response", stream=None):
+    """Analyse every session under ``directory`` into the report folder ``out``.
+
+    ``fig4``: None (no Fig. 4), [] (one per reference trial) or file-name fragments
+    selecting trials. ``delay_source``: ``"response"`` (each trial's own
+    `metrics.response_delay`) or ``"fam"`` (the participant's familiarisation delay; the
+    trial's own where a participant has none). Returns a `Report`; broken files are named
+    on ``stream`` (stderr), one line each.
+    """
+    err = stream or sys.stderr
+    directory = Path(directory)
+    out = Path(out)
+    if delay_source not in DELAY_SOURCES:
+        raise UsageError(f"bullet-therapy analyze: --delay-source: expected one of {', '.join(DELAY_SOURCES)}, "
+                         f"got {delay_source!r}")
+    if not directory.is_dir():
+        raise UsageError(f"bullet-therapy analyze: {directory}: no such folder")
+    if out.resolve() == directory.resolve():
+        raise UsageError("bullet-therapy analyze: --out: the report folder must not be the study folder "
+                         "itself (derived files are never written beside the trials)")
+    report = Report(out=out)
+    sessions = []
+    for path in find_sessions(directory, exclude=[out]):
+        try:
+            s = read_session(path)
+        except SessionFileError as e:
+            report.skipped.append((path, str(e)))
+            print(f"analyze: skipped {e}", file=err)
+            continue
+        if float(s.metadata.get("delay_compensation_s", 0.0) or 0.0) != 0.0:
+            report.derived.append(path)   # a compensated copy from an earlier report
+            continue
+        sessions.append(s)
+    report.n_valid = len(sessions)
+    if not sessions:
+        return report
+    out.mkdir(parents=True, exist_ok=True)
+
+    fam = _fam_info([s for s in sessions if s.metadata.get("familiarisation")])
+    groups = {}
+    for s in sessions:
+        if _has_reference(s):
+            groups.setdefault(str(s.metadata.get("task")), []).append(s)
+        else:
+            report.other.append(s.path)
+    comp_dir = out / "compensated"
+    for label in sorted(groups, key=_task_key):
+        for s in groups[label]:
+            try:
+                rel = s.path.resolve().relative_to(directory.resolve()).as_posix()
+            except ValueError:      # reached through a symbolic link from outside
+                rel = s.path.name
+            pid = str(s.metadata.get("participant"))
+            t = s.t
+            delay = response_delay(t, s.reference_intensity, s.intensity)
+            fd, fg = fam.get(pid, (float("nan"), float("nan")))
+            r = TrialResult(s.path, rel, pid, label, int(s.metadata.get("run", 0)), s.n_samples,
+                            float(t[-1] - t[0]) if len(t) else 0.0, float(s.intensity_score),
+                            float(s.map_score), delay, fd, fg)
+            use, source = (fd, "familiarisation") if delay_source == "fam" and math.isfinite(fd) else (delay, "response_delay")
+            if math.isfinite(use):
+                arrays, metadata = compensate(s, use, source)
+                target = comp_dir / rel
+                target.parent.mkdir(parents=True, exist_ok=True)
+                write_session(target, arrays, metadata, overwrite=True)
+                r.delay_compensation_s = use
+                r.intensity_score_compensated = float(arrays["intensity_score"])
+                r.map_score_compensated = float(arrays["map_score"])
+                r.compensated_file = target.relative_to(out).as_posix()
+                if math.isfinite(fg) and fg > 0:
+                    shifted = compensated_intensity(t, s.intensity, use)
+                    corrected = np.where(np.isfinite(shifted), np.clip(shifted / fg, 0.0, 1.0), np.nan)
+                    m = rebuild_map(s.arrays, s.metadata, corrected)
+                    r.map_score_gain_corrected = map_score(
+                        m, s.reference_map, float(s.metadata.get("support_threshold", 0.01)))
+            report.trials.append(r)
+
+    for label in sorted(groups, key=_task_key):
+        rs = [r for r in report.trials if r.task == label]
+        im, isd = mean_std([r.intensity_score for r in rs])
+        mm, msd = mean_std([r.map_score for r in rs])
+        cm, csd = mean_std([r.map_score_compensated for r in rs])
+        ci, _ = mean_std([r.intensity_score_compensated for r in rs])
+        gm, gsd = mean_std([r.map_score_gain_corrected for r in rs])
+        report.table.append({"task": label, "n_trials": len(rs), "intensity_score_mean": im,
+                             "intensity_score_std": isd, "map_score_mean": mm, "map_score_std": msd,
+                             "delay_s_mean": mean_std([r.delay_s for r in rs])[0],
+                             "map_score_compensated_mean": cm, "map_score_compensated_std": csd,
+                             "intensity_score_compensated_mean": ci,
+                             "map_score_gain_corrected_mean": gm, "map_score_gain_corrected_std": gsd})
+
+    columns = TABLE1_COLUMNS + TABLE1_EXTRA
+    report.files.append(_write_csv(out / "table1.csv", columns, report.table))
+    md = _md_table(columns, report.table)
+    report.files.append(_atomic_bytes(out / "table1.md", md.encode("utf-8")))
+    rows = [{c: getattr(r, c) if c != "file" else r.rel for c in DELAY_COLUMNS} for r in report.trials]
+    report.files.append(_write_csv(out / "delays.csv", DELAY_COLUMNS, rows))
+    if groups:
+        report.files += write_fig6(groups, out)
+        report.files += write_fig7(groups, out)
+    if fig4 is not None:
+        chosen = [s for s in sessions if _selected(s.path, fig4)]
+        if fig4 and not chosen:
+            print(f"analyze: --fig4: no session file matches {' '.join(fig4)}", file=err)
+        for s in chosen:
+            report.files += write_fig4(s, out / "fig4")
+    report.files.append(_write_report_md(report, md, delay_source))
+    return report
+
+
+def _write_report_md(report, table_md, delay_source):
+    lines = ["# Study report", "",
+             f"{report.n_valid} valid session file(s): {len(report.trials)} trial(s) with a reference, "
+             f"{len(report.other)} without (familiarisation, free mode)."]
+    if report.skipped:
+        lines += ["", f"Skipped {len(report.skipped)} broken file(s):", ""]
+        lines += [f"- {reason}" for _, reason in report.skipped]
+    if report.derived:
+        lines += ["", f"Ignored {len(report.derived)} delay-compensated copy(ies) found in the folder."]
+    lines += ["", "## Table I", "", "Mean and sample standard deviation (ddof = 1) over trials of the "
+              "scores stored in the files (RMSE, lower is better); `delay_s_mean`: "
+              "`metrics.response_delay`; `*_compensated`: the delay-compensated copies "
+              f"(delay source: {delay_source}); `map_score_gain_corrected`: the compensated input "
+              "also divided by the participant's familiarisation gain (clipped to 1).", "", table_md]
+    rows = [r for r in report.table if math.isfinite(r["map_score_mean"])]
+    if rows:
+        lines += ["## Delay compensation and gain correction", ""]
+        for r in rows:
+            def pct(a, b):
+                return "n/a" if not (math.isfinite(a) and math.isfinite(b) and b > 0) else f"{100 * (1 - a / b):+.0f} %"
+            lines.append(f"- {r['task']}: map score {r['map_score_mean']:.3f} raw, "
+                         f"{r['map_score_compensated_mean']:.3f} delay-compensated "
+                         f"({pct(r['map_score_compensated_mean'], r['map_score_mean'])} lower), "
+                         f"{r['map_score_gain_corrected_mean']:.3f} with the gain corrected too "
+                         f"({pct(r['map_score_gain_corrected_mean'], r['map_score_mean'])}); intensity score "
+                         f"{r['intensity_score_mean']:.3f} raw, {r['intensity_score_compensated_mean']:.3f} compensated "
+                         f"({pct(r['intensity_score_compensated_mean'], r['intensity_score_mean'])}).")
+        lines.append("")
+    lines += ["## Files", "", "- `table1.csv`, `table1.md`: the table above",
+              "- `delays.csv`: per-trial response delay, familiarisation delay and gain, raw and compensated scores",
+              "- `fig6.png`/`.pdf`: average drawn maps (maximum over AR) above the reference maps, the path and its numbered phases",
+              "- `fig7.png`/`.pdf`: input and reference intensity over normalised time (mean ± 1 sd)",
+              "- `compensated/`: each trial as a full session file with its delay removed "
+              "(`delay_compensation_s` in its metadata; map and scores rebuilt)", ""]
+    return _atomic_bytes(report.out / "report.md", "\n".join(lines).encode("utf-8"))
+
+
+def run_analyze(args, stream=None):
+    """``bullet-therapy analyze DIR --out REPORT [--fig4 [FILE ...]] [--delay-source
+    response|fam]``; returns the exit status: 0 when at least one valid session was
+    analysed, 2 when none was (one line on stderr)."""
+    err = stream or sys.stderr
+    wall0 = time.perf_counter()
+    report = analyze(args.dir, args.out, fig4=getattr(args, "fig4", None),
+                     delay_source=getattr(args, "delay_source", None) or "response", stream=err)
+    if report.n_valid == 0:
+        what = f" ({len(report.skipped)} broken file(s) skipped)" if report.skipped else ""
+        print(f"bullet-therapy analyze: no valid session file under {args.dir}{what}", file=err)
+        return EXIT_USAGE
+    tasks = ",".join(r["task"] for r in report.table) or "none"
+    print(f"{report.out}: {len(report.trials)} trial(s) of task(s) {tasks} from {report.n_valid} valid "
+          f"session file(s) ({len(report.skipped)} broken skipped) in {time.perf_counter() - wall0:.1f} s; "
+          f"see {report.out / 'report.md'}")
+    return EXIT_OK

@@ -1,0 +1,242 @@
+"""The analysis (Table I, figures, delay compensation) and the CSV export, on synthetic
+session files written with session_file: known delays, known scores, broken files."""
+
+import csv
+import shutil
+from argparse import Namespace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bullet_therapy.analysis import (TABLE1_COLUMNS, analyze, compensate, compensated_intensity,
+                                     phase_waypoints, rebuild_map, run_analyze)
+from bullet_therapy.discomfort_map import DiscomfortMap
+from bullet_therapy.export import CSV_COLUMNS, export_csv, run_export
+from bullet_therapy.metrics import intensity_score, map_score, mean_std, response_delay
+from bullet_therapy.session_file import (SessionFileError, empty_arrays, example_metadata,
+                                         read_session, write_session)
+from bullet_therapy.cli import UsageError
+from bullet_therapy.tasks import Cloud, Task
+
+T_S = 0.01
+
+
+def synthetic_trial(delay_s=0.8, gain=1.0, n=2400, seed=0, task="A", noise=0.0):
+    """A trial along PE at SE 90 through one cloud, pressed ``delay_s`` late at ``gain``:
+    arrays and metadata as a session file holds them (map and scores from the data)."""
+    t = np.arange(n) * T_S
+    pe = 5.0 + 80.0 * t / t[-1]
+    alpha = np.column_stack([np.zeros(n), pe, np.full(n, 90.0)])
+    tk = Task(task, [0, 5, 90], [[0, 85, 90]], 3.0, clouds=[Cloud((0.0, 45.0, 90.0), 1.0)])
+    ref_map = tk.reference_map().values
+    ref = tk.reference_intensity(alpha)
+    k = int(round(delay_s / T_S))
+    press = np.concatenate([np.zeros(k), gain * ref[: n - k]])
+    if noise:
+        press = np.clip(press + noise * np.random.default_rng(seed).standard_normal(n), 0, 1)
+    arrays = empty_arrays(*DiscomfortMap().axes, n=n)
+    arrays.update(t=t, alpha_hat_deg=alpha, alpha_true_deg=alpha, alpha_ref_deg=alpha,
+                  intensity=press, reference_intensity=ref, reference_map=ref_map,
+                  beep_onsets=np.array([0.0]))
+    arrays["map"] = DiscomfortMap.from_samples(alpha, press).values
+    arrays["intensity_score"] = np.float64(intensity_score(ref, press))
+    arrays["map_score"] = np.float64(map_score(arrays["map"], ref_map))
+    return arrays, example_metadata(task=task, seed=seed)
+
+
+def write_trial(folder, participant, task, run, **kw):
+    arrays, meta = synthetic_trial(task=task, seed=run, **kw)
+    meta.update(participant=participant, run=run)
+    path = Path(folder) / f"sub-{participant}" / f"sub-{participant}_task-{task}_run-{run}.npz"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return write_session(path, arrays, meta)
+
+
+def write_fam(folder, participant, delay_s, gain):
+    arrays = empty_arrays(*DiscomfortMap().axes, n=10)
+    arrays["t"] = np.arange(10) * T_S
+    arrays["intensity"] = np.zeros(10)
+    meta = example_metadata(task="fam", participant=participant, run=1,
+                            familiarisation={"delay_s": delay_s, "gain": gain})
+    path = Path(folder) / f"sub-{participant}" / f"sub-{participant}_task-fam_run-1.npz"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return write_session(path, arrays, meta)
+
+
+def read_csv(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+# --------------------------------------------------------------------------- the core
+
+@pytest.mark.parametrize("delay_s", [0.0, 0.37, 0.8, 1.4, 2.26])
+def test_response_delay_recovers_an_injected_delay_within_one_sample(delay_s):
+    arrays, _ = synthetic_trial(delay_s=delay_s, gain=0.7, noise=0.02, seed=3)
+    d = response_delay(arrays["t"], arrays["reference_intensity"], arrays["intensity"])
+    assert abs(d - delay_s) <= T_S + 1e-9
+
+
+def test_compensated_intensity_is_linear_interpolation_nan_past_the_end():
+    t = np.arange(6) * 0.5
+    x = np.array([0.0, 1.0, 2.0, np.nan, 4.0, 5.0])
+    y = compensated_intensity(t, x, 0.25)
+    np.testing.assert_allclose(y[:2], [0.5, 1.5])
+    assert np.isnan(y[2]) and np.isnan(y[3])          # next to the NaN sample
+    assert y[4] == pytest.approx(4.5) and np.isnan(y[5])   # past the end
+    np.testing.assert_array_equal(compensated_intensity(t, x, 0.0), x)
+
+
+def test_compensation_removes_a_known_delay_from_the_map(tmp_path):
+    path = write_trial(tmp_path, "01", "A", 1, delay_s=1.4, gain=1.0)
+    s = read_session(path)
+    d = response_delay(s.t, s.reference_intensity, s.intensity)
+    arrays, meta = compensate(s, d)
+    assert float(arrays["map_score"]) < 0.5 * float(s.map_score)
+    assert float(arrays["intensity_score"]) < 0.1 * float(s.intensity_score)
+    assert meta["delay_compensation_s"] == pytest.approx(1.4)
+    # A full session file: it reads back, and its map is the rebuild of DESIGN.md section 3.
+    out = write_session(tmp_path / "copy.npz", arrays, meta)
+    c = read_session(out)
+    np.testing.assert_allclose(c.map, rebuild_map(c.arrays, c.metadata), atol=1e-12)
+    np.testing.assert_array_equal(c.intensity, s.intensity)           # the log is kept as is
+    assert float(c.map_score) == pytest.approx(map_score(c.map, c.reference_map))
+
+
+def test_phase_waypoints_find_the_stops_of_a_task_path():
+    task = Task("t", [0, 0, 90], [[0, 40, 90], [0, 40, 110], [0, 10, 100]], 4.0)
+    t = np.arange(0, task.duration_s, 0.01)
+    wp = phase_waypoints(task.alpha_ref(t), 0.01)
+    np.testing.assert_allclose(wp, task.waypoints_deg, atol=0.5)
+
+
+# --------------------------------------------------------------------------- the command
+
+@pytest.fixture(scope="module")
+def synthetic_study(tmp_path_factory):
+    root = tmp_path_factory.mktemp("study")
+    delays = {"01": 0.6, "02": 1.2}
+    for pid, d in delays.items():
+        write_fam(root, pid, delay_s=d, gain=0.8)
+        for run in (1, 2):
+            write_trial(root, pid, "A", run, delay_s=d + 0.1 * run, gain=0.8, noise=0.01)
+            write_trial(root, pid, "B", run, delay_s=d, gain=0.6 + 0.1 * run, noise=0.01)
+    (root / "study.json").write_text("{}")          # not a session: ignored
+    (root / "notes.txt").write_text("hello")
+    return root
+
+
+def test_table1_is_the_mean_of_the_files_own_scores(synthetic_study, tmp_path, capsys):
+    out = tmp_path / "report"
+    assert run_analyze(Namespace(dir=str(synthetic_study), out=str(out))) == 0
+    cap = capsys.readouterr()
+    assert cap.err == ""                       # nothing broken, the manifest is no session
+    rows = {r["task"]: r for r in read_csv(out / "table1.csv")}
+    assert list(read_csv(out / "table1.csv")[0])[: len(TABLE1_COLUMNS)] == list(TABLE1_COLUMNS)
+    assert set(rows) == {"A", "B"}
+    for task in ("A", "B"):
+        files = sorted(synthetic_study.glob(f"sub-*/sub-*_task-{task}_run-*.npz"))
+        sessions = [read_session(f) for f in files]
+        scores_i = [float(s.intensity_score) for s in sessions]
+        scores_m = [float(s.map_score) for s in sessions]
+        r = rows[task]
+        assert int(r["n_trials"]) == len(files) == 4
+        assert float(r["intensity_score_mean"]) == pytest.approx(np.mean(scores_i), rel=1e-5)
+        assert float(r["intensity_score_std"]) == pytest.approx(np.std(scores_i, ddof=1), rel=1e-5)
+        assert float(r["map_score_mean"]) == pytest.approx(np.mean(scores_m), rel=1e-5)
+        assert float(r["map_score_std"]) == pytest.approx(np.std(scores_m, ddof=1), rel=1e-5)
+        delays = [response_delay(s.t, s.reference_intensity, s.intensity) for s in sessions]
+        assert float(r["delay_s_mean"]) == pytest.approx(np.mean(delays), rel=1e-5)
+        # The compensated copies: full session files under the report, never beside the trials.
+        copies = [read_session(out / "compensated" / f.relative_to(synthetic_study)) for f in files]
+        m, sd = mean_std([float(c.map_score) for c in copies])
+        assert float(r["map_score_compensated_mean"]) == pytest.approx(m, rel=1e-5)
+        assert float(r["map_score_compensated_std"]) == pytest.approx(sd, rel=1e-5)
+        assert m < float(r["map_score_mean"])
+        for c, d in zip(copies, delays):
+            assert c.metadata["delay_compensation_s"] == pytest.approx(d)
+    assert not list(synthetic_study.rglob("*compensated*"))
+    md = (out / "table1.md").read_text()
+    assert md.startswith("| task | n_trials |") and "| A | 4 |" in md
+    per_trial = read_csv(out / "delays.csv")
+    assert len(per_trial) == 8 and {"delay_s", "fam_delay_s", "fam_gain"} <= set(per_trial[0])
+    first = next(r for r in per_trial if r["file"] == "sub-01/sub-01_task-A_run-1.npz")
+    assert float(first["delay_s"]) == pytest.approx(0.7, abs=T_S + 1e-9)
+    assert float(first["fam_delay_s"]) == 0.6 and float(first["fam_gain"]) == 0.8
+    for stem in ("fig6", "fig7"):
+        for ext in ("png", "pdf"):
+            assert (out / f"{stem}.{ext}").stat().st_size > 1000
+    assert "Table I" in (out / "report.md").read_text()
+
+
+def test_familiarisation_delay_and_gain_correction(synthetic_study, tmp_path):
+    out = tmp_path / "report"
+    report = analyze(synthetic_study, out, delay_source="fam")
+    a = [r for r in report.trials if r.task == "A" and r.participant == "01"]
+    assert all(r.delay_compensation_s == 0.6 for r in a)           # the familiarisation's
+    b = next(r for r in report.trials if r.task == "B" and r.run == 2)   # pressed at 0.8 = fam gain
+    assert b.map_score_gain_corrected < 0.5 * b.map_score_compensated
+
+
+def test_fig4_on_request(synthetic_study, tmp_path):
+    out = tmp_path / "report"
+    assert run_analyze(Namespace(dir=str(synthetic_study), out=str(out), fig4=["sub-02_task-B_run-1"])) == 0
+    assert sorted(p.name for p in (out / "fig4").iterdir()) == ["sub-02_task-B_run-1.pdf",
+                                                                 "sub-02_task-B_run-1.png"]
+
+
+def test_a_broken_file_is_named_in_one_line_and_skipped(synthetic_study, tmp_path, capsys):
+    root = tmp_path / "study"
+    shutil.copytree(synthetic_study, root)
+    victim = root / "sub-02" / "sub-02_task-B_run-2.npz"
+    victim.write_bytes(victim.read_bytes()[:5000])
+    (root / "sub-02" / "empty.npz").write_bytes(b"")
+    out = tmp_path / "report"
+    assert run_analyze(Namespace(dir=str(root), out=str(out))) == 0
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 2 and "Traceback" not in "".join(lines)
+    assert any("sub-02_task-B_run-2.npz" in line for line in lines)
+    assert any("empty.npz" in line for line in lines)
+    rows = {r["task"]: r for r in read_csv(out / "table1.csv")}
+    assert rows["B"]["n_trials"] == "3" and rows["A"]["n_trials"] == "4"
+
+
+def test_no_valid_session_exits_2_in_one_line(tmp_path, capsys):
+    (tmp_path / "sub-01").mkdir()
+    (tmp_path / "sub-01" / "sub-01_task-A_run-1.npz").write_bytes(b"PK\x03\x04 not really")
+    (tmp_path / "study.json").write_text("{}")
+    assert run_analyze(Namespace(dir=str(tmp_path), out=str(tmp_path / "report"))) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and "sub-01_task-A_run-1.npz" in err[0] and "no valid session" in err[1]
+    with pytest.raises(UsageError, match="no such folder"):
+        run_analyze(Namespace(dir=str(tmp_path / "nothing"), out=str(tmp_path / "r")))
+
+
+def test_a_report_inside_the_study_folder_is_not_read_back(synthetic_study, tmp_path):
+    root = tmp_path / "study"
+    shutil.copytree(synthetic_study, root)
+    first = analyze(root, root / "report1")
+    second = analyze(root, root / "report2")     # report1's compensated copies are not trials
+    assert len(second.trials) == len(first.trials) == 8
+    assert len(second.derived) == 8
+
+
+def test_export_csv_round_trips_the_samples(tmp_path, capsys):
+    arrays, meta = synthetic_trial(delay_s=0.3, n=50)
+    arrays["intensity"][7] = np.nan
+    path = write_session(tmp_path / "sub-01_task-A_run-1.npz", arrays, meta)
+    assert run_export(Namespace(file=str(path), csv=True)) == 0
+    target = tmp_path / "sub-01_task-A_run-1.csv"
+    assert str(target) in capsys.readouterr().out
+    rows = read_csv(target)
+    assert list(rows[0]) == list(CSV_COLUMNS) and len(rows) == 50
+    assert rows[7]["intensity"] == ""
+    got = np.array([[float(v) if v != "" else np.nan for v in r.values()] for r in rows])
+    want = np.column_stack([arrays["t"], arrays["alpha_hat_deg"], arrays["alpha_true_deg"],
+                            arrays["alpha_ref_deg"], arrays["intensity"], arrays["reference_intensity"]])
+    np.testing.assert_array_equal(got, want)          # exact: shortest repr round-trips
+    broken = tmp_path / "broken.npz"
+    broken.write_bytes(b"nope")
+    with pytest.raises(SessionFileError, match="broken.npz"):
+        export_csv(broken)
