@@ -25,19 +25,9 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-# Until the command line routes study/analyze to their modules, the same command line with
-# the handlers put in (cli.main does the parsing and the error reporting either way).
-_DRIVER = ("import sys; from bullet_therapy import cli, study, analysis, export; "
-           "cli.HANDLERS.update(study=study.run_study, analyze=analysis.run_analyze, "
-           "export=export.run_export); sys.exit(cli.main())")
-
-
 def command():
-    """How to run ``bullet-therapy``: run_app.py once its study command is wired."""
-    from bullet_therapy import cli
-
-    wired = "_not_yet" not in getattr(cli.HANDLERS["study"], "__qualname__", "_not_yet")
-    return [sys.executable, str(ROOT / "run_app.py")] if wired else [sys.executable, "-c", _DRIVER]
+    """How to run ``bullet-therapy`` from this checkout."""
+    return [sys.executable, str(ROOT / "run_app.py")]
 
 
 def main(argv=None):

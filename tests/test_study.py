@@ -11,7 +11,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bullet_therapy import cli
 from bullet_therapy.cli import UsageError
 from bullet_therapy.metrics import mean_std
 from bullet_therapy.participant import Cohort
@@ -21,19 +20,11 @@ from bullet_therapy.tasks import load_task
 
 ROOT = Path(__file__).resolve().parent.parent
 
-# Until cli.py routes the study/analyze/export commands, run the same cli.main with the
-# handlers put in; once it does, the real run_app.py.
-_DRIVER = ("import sys; from bullet_therapy import cli, study, analysis, export; "
-           "cli.HANDLERS.update(study=study.run_study, analyze=analysis.run_analyze, "
-           "export=export.run_export); sys.exit(cli.main())")
-
-
 def bullet_therapy(*args, timeout=300):
-    wired = "_not_yet" not in getattr(cli.HANDLERS["study"], "__qualname__", "_not_yet")
-    cmd = [sys.executable, str(ROOT / "run_app.py")] if wired else [sys.executable, "-c", _DRIVER]
+    """The command line as a user runs it."""
     env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
-    return subprocess.run(cmd + list(args), cwd=ROOT, capture_output=True, text=True,
-                          timeout=timeout, env=env)
+    return subprocess.run([sys.executable, str(ROOT / "run_app.py"), *args], cwd=ROOT,
+                          capture_output=True, text=True, timeout=timeout, env=env)
 
 
 @pytest.fixture(scope="module")
