@@ -37,9 +37,7 @@ import csv
 import io
 import json
 import math
-import os
 import sys
-import tempfile
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -47,6 +45,7 @@ from pathlib import Path
 import numpy as np
 
 from .cli import EXIT_OK, EXIT_USAGE, UsageError
+from .atomic import write_atomic
 from .discomfort_map import DiscomfortMap
 from .metrics import intensity_score, map_score, mean_std, response_delay
 from .session_file import SessionFileError, read_session, write_session
@@ -235,20 +234,7 @@ def _task_key(label):
 def _atomic_bytes(path, data):
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    return path
+    return write_atomic(path, data)
 
 
 def _fmt(x, digits=6):

@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import io
 import math
-import os
 import sys
 import tempfile
 from pathlib import Path
@@ -34,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from .cli import EXIT_OK, UsageError
+from .atomic import write_atomic
 from .session_file import read_session
 
 __all__ = ["CSV_COLUMNS", "export_csv", "run_export"]
@@ -68,19 +68,7 @@ def export_csv(path, out=None):
     for row in cols.tolist():
         buf.write(",".join(_fmt(v) for v in row) + "\n")
     target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as f:
-            f.write(buf.getvalue())
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, target)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
+    write_atomic(target, buf.getvalue().encode("utf-8"))
     return target
 
 

@@ -25,7 +25,6 @@ process builds its own PyBullet worlds).
 from __future__ import annotations
 
 import concurrent.futures as cf
-import contextlib
 import hashlib
 import json
 import math
@@ -33,7 +32,6 @@ import multiprocessing as mp
 import os
 import queue as queue_mod
 import sys
-import tempfile
 import time
 import traceback
 import zlib
@@ -45,6 +43,7 @@ import numpy as np
 
 from . import __version__
 from .cli import EXIT_INTERNAL, EXIT_OK, UsageError
+from .atomic import write_atomic
 from .errors import BadInput
 from .participant import Cohort, ParticipantModel, participant_seed
 from .progress import ProgressBar
@@ -166,19 +165,7 @@ def _finite_or_none(x):
 
 def _write_json_atomic(path, data):
     """Write JSON so that the file is either the old one or the complete new one."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
-            json.dump(data, f, indent=1, allow_nan=False)
-            f.write("\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
+    write_atomic(path, json.dumps(data, indent=1, allow_nan=False) + "\n")
 
 
 def read_manifest(out_dir):
