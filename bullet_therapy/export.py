@@ -27,7 +27,6 @@ from __future__ import annotations
 import io
 import math
 import sys
-import tempfile
 from pathlib import Path
 
 import numpy as np
