@@ -169,12 +169,13 @@ def run_trial(args):
 
 
 def run_gui(args):
+    """The operator's and participant's windows; with no display, a headless demo trial."""
     if not os.environ.get("DISPLAY") and sys.platform.startswith("linux"):
         print("bullet-therapy: no display (DISPLAY is not set): running a headless demo trial "
               "instead", file=sys.stderr)
-    else:
-        print("bullet-therapy: the operator GUI is not built yet in this version: running a "
-              "headless demo trial instead", file=sys.stderr)
-    args.headless = True
-    Path(args.out).mkdir(parents=True, exist_ok=True)
-    return run_trial(args)
+        args.headless = True
+        Path(args.out).mkdir(parents=True, exist_ok=True)
+        return run_trial(args)
+    import gui
+
+    return gui.run(args)

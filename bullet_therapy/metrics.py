@@ -6,6 +6,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 #: Cells where neither map exceeds this are outside the support and not scored.
@@ -115,4 +117,9 @@ def familiarisation_summary(t, level, press, explore_s, level_s, levels):
     ok = np.isfinite(pr)
     denom = float(np.sum(lv[ok] ** 2))
     gain = float(np.sum(lv[ok] * pr[ok]) / denom) if denom > 0 else float("nan")
-    return {"delay_s": delay, "gain": gain, "levels": [float(v) for v in levels], "pressed": pressed}
+
+    def plain(x):   # JSON has no NaN: a level never played (a trial ended early) is null
+        return x if math.isfinite(x) else None
+
+    return {"delay_s": plain(delay), "gain": plain(gain), "levels": [float(v) for v in levels],
+            "pressed": [plain(v) for v in pressed]}

@@ -157,6 +157,14 @@ class TrialLoop:
         self.stopped = True
         self.event("protective_stop", reason)
 
+    def end(self, reason="operator"):
+        """End the trial here, as the operator asked (not a protective stop): the robot holds,
+        the data is kept, `done` is true."""
+        if self.ended is None and not self.stopped:
+            self.world.set_mode("hold")
+            self.ended = "trial_ended"
+            self.event("trial_ended", reason)
+
     def pause(self):
         """Stop logging and hold the arm where it is (`idle` keeps the physics running)."""
         if not self.paused and not self.done:

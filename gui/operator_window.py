@@ -1,0 +1,1186 @@
+"""The operator's window: set up a trial, watch the map grow, stop the robot.
+
+One Tk thread runs everything: the session loop (`bullet_therapy.session.TrialLoop`, paced to
+the wall clock by `gui.runner.RealtimeDriver` from ``after()``), the drawing of both windows,
+and the forwarding of the participant's key and slider events to their input source. A serial
+board's reader thread only fills its own slot (`bullet_therapy.potentiometer`). The GUI owns
+no science: the map, the beep law, the safety logic, the file format are the core's.
+
+Layout, top to bottom, left to right:
+
+- the header: what is running (participant, task, run, time, phase), the trial buttons and a
+  large red STOP (also Escape, in either window) that calls ``loop.protective_stop("operator")``;
+- the set-up column: participant, side, task (A, B, C, free, fam, or a task file), run, input
+  (sim, keyboard, slider, a serial board with its port and Calibrate), audio and volume, the
+  output folder, the visual beep cue, the 3-D view;
+- the maps: the map being drawn (with the trail of estimated states, paper Fig. 4) and the task's
+  reference map (operator only), both with the reference path and numbered phases (Fig. 6),
+  and the view: the PE x SE layer at a chosen AR, the maximum over AR, or the AR x SE
+  cross-section at a chosen PE (Fig. 3);
+- the live column: the 3-D camera view, the participant's input, a 10 s strip chart of input and
+  reference intensity, the beep lamp, the shoulder state, the robot, the input device, timing.
+
+Ctrl+Q (either window) or closing a window saves and quits (exit status 0); a trial that has
+not been saved is saved first (`bullet_therapy.app.save_trial`), never dropped.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import time
+import traceback
+import tkinter as tk
+from collections import deque
+from tkinter import filedialog, messagebox, ttk
+
+import numpy as np
+
+from bullet_therapy.errors import BadInput
+
+from .map_view import MapView, Trail, View, ppm_bytes
+from .participant_window import ParticipantWindow
+from .runner import RateMeter, RealtimeDriver
+from .widgets import InfoPanel, InputBar, Lamp, StripChart, fmt_deg
+
+__all__ = ["OperatorApp", "TASK_CHOICES", "INPUT_CHOICES", "AUDIO_CHOICES"]
+
+TASK_CHOICES = ("A", "B", "C", "free", "fam")
+INPUT_CHOICES = ("sim", "keyboard", "slider", "serial")
+AUDIO_CHOICES = ("auto", "sounddevice", "simpleaudio", "wav", "none")
+
+TICK_MS = 2               # the after() period of the driver
+FRAME_S = 1.0 / 40        # panels and map: 40 frames a second (>= 30 with margin)
+CAMERA_S = 0.1            # the 3-D view: 10 Hz
+PANEL_S = 0.1             # numbers: 10 Hz
+CAMERA_SIZE = (320, 240)
+# Samples due within this much are taken now: the sample clock is rounded to the nearest
+# tick instead of always late (half a 10 ms sample).
+LOOKAHEAD_S = 0.004
+
+STATE_COLOURS = {"idle": "#495057", "preparing": "#1971c2", "running": "#2b8a3e",
+                 "paused": "#e67700", "ended": "#495057", "stopped": "#c92a2a"}
+
+
+def _input_kind(spec):
+    return "serial" if str(spec).startswith("serial:") else str(spec)
+
+
+class OperatorApp:
+    """The operator's window and the participant's, around one trial at a time.
+
+    ``args``: the parsed ``bullet-therapy gui`` options (trial options and ``autostart``).
+    Build it, then `run` (Tk's main loop) or, in tests, `pump` for a while. ``exit_status``
+    is what `run` returns.
+    """
+
+    def __init__(self, args, root=None):
+        self.args = args
+        self.autostart = bool(getattr(args, "autostart", False))
+        self.root = root if root is not None else tk.Tk(className="bullet_therapy")
+        self.root.title("bullet_therapy - operator")
+        self.exit_status = 0
+        self.closed = False
+        self.loop = None
+        self.driver = None
+        self.source = None
+        self.audio = None
+        self.state = "idle"
+        self.saved_path = None
+        self.saved_paths = []
+        self.last_error = None
+        self.view = View("layer", 0.0, 40.0)
+        self.trail = Trail(spacing_deg=5.0)
+        self.hist = deque(maxlen=1200)
+        self.frames = RateMeter()
+        self.map_puts = RateMeter()
+        self._frame_cost = 0.004
+        self._camera_cost = 0.006
+        self._repaint = {"frame": 0.002, "camera": 0.001, "panel": 0.001}
+        self._after_heavy = None
+        self._next_frame = 0.0
+        self._next_camera = 0.0
+        self._next_panel = 0.0
+        self._events_shown = 0
+        self._bars_value = None
+        self._event_clock = None
+        self._tick_id = None
+        self._camera_photo = None
+        self._error_reported = False
+
+        self._styles()
+        self._build()
+        self.participant = ParticipantWindow(self.root, on_slider_drag=self._slider_drag,
+                                             on_slider_release=self._slider_release)
+        self._place_windows()
+        self._task_selected()          # the participant window shows the task's path too
+        for w in (self.root, self.participant):
+            w.bind("<Escape>", lambda e: self.protective_stop())
+            w.bind("<Control-q>", lambda e: self.quit())
+            w.bind("<Control-Q>", lambda e: self.quit())
+            w.bind("<KeyPress>", self._key_down, add="+")
+            w.bind("<KeyRelease>", self._key_up, add="+")
+            w.bind("<FocusOut>", self._focus_out, add="+")
+            w.protocol("WM_DELETE_WINDOW", self.quit)
+        self._refresh_controls()
+        self._tick_id = self.root.after(TICK_MS, self._tick)
+        if self.autostart:
+            self.root.after(50, self.start_trial)
+
+    # ------------------------------------------------------------------ building
+    def _styles(self):
+        st = ttk.Style(self.root)
+        try:
+            st.theme_use("clam")
+        except tk.TclError:
+            pass
+        st.configure(".", font=("DejaVu Sans", 10))
+        st.configure("Key.TLabel", foreground="#495057")
+        st.configure("Value.TLabel", font=("DejaVu Sans Mono", 10))
+        st.configure("Warn.TLabel", font=("DejaVu Sans Mono", 10, "bold"), foreground="#c92a2a")
+        st.configure("Ok.TLabel", font=("DejaVu Sans Mono", 10, "bold"), foreground="#2b8a3e")
+        st.configure("Head.TLabel", font=("DejaVu Sans", 14, "bold"))
+        st.configure("Sub.TLabel", font=("DejaVu Sans", 10), foreground="#495057")
+        st.configure("Big.TButton", font=("DejaVu Sans", 11, "bold"), padding=(10, 6))
+        st.configure("Section.TLabelframe.Label", font=("DejaVu Sans", 10, "bold"))
+
+    def _build(self):
+        r = self.root
+        a = self.args
+        # -- header ----------------------------------------------------------------------
+        head = ttk.Frame(r, padding=(10, 6))
+        head.grid(row=0, column=0, columnspan=3, sticky="we")
+        self.state_badge = tk.Label(head, text="READY", font=("DejaVu Sans", 13, "bold"), fg="#ffffff",
+                                    bg=STATE_COLOURS["idle"], padx=10, pady=4, width=10)
+        self.state_badge.pack(side="left")
+        info = ttk.Frame(head)
+        info.pack(side="left", padx=12)
+        self.head_title = ttk.Label(info, text="No trial yet: set it up on the left, then Start",
+                                    style="Head.TLabel")
+        self.head_title.pack(anchor="w")
+        self.head_sub = ttk.Label(info, text="", style="Sub.TLabel")
+        self.head_sub.pack(anchor="w")
+        self.stop_button = tk.Button(head, text="STOP\n(Esc)", command=self.protective_stop,
+                                     font=("DejaVu Sans", 18, "bold"), fg="#ffffff", bg="#e03131",
+                                     activebackground="#c92a2a", activeforeground="#ffffff",
+                                     width=8, height=2, relief="raised", bd=3)
+        self.stop_button.pack(side="right", padx=(12, 0))
+        btns = ttk.Frame(head)
+        btns.pack(side="right")
+        self.btn_start = ttk.Button(btns, text="Start", style="Big.TButton", command=self.start_trial)
+        self.btn_pause = ttk.Button(btns, text="Pause", style="Big.TButton", command=self.toggle_pause)
+        self.btn_end = ttk.Button(btns, text="End trial", style="Big.TButton", command=self.end_trial)
+        self.btn_save = ttk.Button(btns, text="Save", style="Big.TButton", command=self.save)
+        for b in (self.btn_start, self.btn_pause, self.btn_end, self.btn_save):
+            b.pack(side="left", padx=3)
+
+        # -- set-up column -----------------------------------------------------------------
+        setup = ttk.LabelFrame(r, text="Set-up", padding=8, style="Section.TLabelframe")
+        setup.grid(row=1, column=0, sticky="nsw", padx=(10, 4), pady=4)
+        self.var_participant = tk.StringVar(r, str(a.participant))
+        self.var_side = tk.StringVar(r, a.side)
+        task = str(a.task)
+        self.var_task = tk.StringVar(r, task if task in TASK_CHOICES else "file")
+        self.task_file = None if task in TASK_CHOICES else task
+        self.var_run = tk.StringVar(r, "auto" if a.run is None else str(a.run))
+        kind = _input_kind(a.input)
+        self.var_input = tk.StringVar(r, kind)
+        self.var_port = tk.StringVar(r, a.input[len("serial:"):] if kind == "serial" else "auto")
+        self.var_audio = tk.StringVar(r, a.audio)
+        self.var_volume = tk.DoubleVar(r, 80.0)
+        self.var_out = tk.StringVar(r, str(a.out))
+        self.var_cue = tk.BooleanVar(r, a.audio in ("none", "wav"))
+        self.var_camera = tk.BooleanVar(r, not a.pybullet_gui)
+
+        row = 0
+
+        def label(text):
+            nonlocal row
+            ttk.Label(setup, text=text).grid(row=row, column=0, sticky="w", pady=2)
+
+        label("Participant id")
+        self.w_participant = ttk.Entry(setup, textvariable=self.var_participant, width=14)
+        self.w_participant.grid(row=row, column=1, columnspan=2, sticky="we")
+        row += 1
+        label("Treated arm")
+        self.w_side = ttk.Combobox(setup, textvariable=self.var_side, values=("left", "right"),
+                                   state="readonly", width=12)
+        self.w_side.grid(row=row, column=1, columnspan=2, sticky="we")
+        row += 1
+        label("Task")
+        self.w_task = ttk.Combobox(setup, textvariable=self.var_task, values=TASK_CHOICES + ("file",),
+                                   state="readonly", width=7)
+        self.w_task.grid(row=row, column=1, sticky="we")
+        self.w_task.bind("<<ComboboxSelected>>", lambda e: self._task_selected())
+        self.w_task_file = ttk.Button(setup, text="File...", width=6, command=self._choose_task_file)
+        self.w_task_file.grid(row=row, column=2, sticky="we", padx=(4, 0))
+        row += 1
+        self.task_desc = ttk.Label(setup, text="", wraplength=215, style="Sub.TLabel", justify="left")
+        self.task_desc.grid(row=row, column=0, columnspan=3, sticky="we", pady=(0, 4))
+        row += 1
+        label("Run")
+        self.w_run = ttk.Spinbox(setup, textvariable=self.var_run, values=("auto",) + tuple(map(str, range(1, 100))),
+                                 width=12)
+        self.w_run.grid(row=row, column=1, columnspan=2, sticky="we")
+        row += 1
+        label("Input")
+        self.w_input = ttk.Combobox(setup, textvariable=self.var_input, values=INPUT_CHOICES,
+                                    state="readonly", width=12)
+        self.w_input.grid(row=row, column=1, columnspan=2, sticky="we")
+        self.w_input.bind("<<ComboboxSelected>>", lambda e: self._refresh_controls())
+        row += 1
+        label("Serial port")
+        self.w_port = ttk.Combobox(setup, textvariable=self.var_port, values=("auto",), width=12)
+        self.w_port.grid(row=row, column=1, sticky="we")
+        self.w_port_refresh = ttk.Button(setup, text="Scan", width=6, command=self._scan_ports)
+        self.w_port_refresh.grid(row=row, column=2, sticky="we", padx=(4, 0))
+        row += 1
+        self.w_calibrate = ttk.Button(setup, text="Calibrate the board...", command=self.calibrate)
+        self.w_calibrate.grid(row=row, column=1, columnspan=2, sticky="we", pady=(2, 4))
+        row += 1
+        label("Audio")
+        self.w_audio = ttk.Combobox(setup, textvariable=self.var_audio, values=AUDIO_CHOICES,
+                                    state="readonly", width=12)
+        self.w_audio.grid(row=row, column=1, columnspan=2, sticky="we")
+        row += 1
+        label("Volume")
+        self.w_volume = ttk.Scale(setup, variable=self.var_volume, from_=0, to=100,
+                                  command=lambda v: self._volume_changed())
+        self.w_volume.grid(row=row, column=1, columnspan=2, sticky="we")
+        row += 1
+        label("Save to")
+        self.w_out = ttk.Entry(setup, textvariable=self.var_out, width=10)
+        self.w_out.grid(row=row, column=1, sticky="we")
+        self.w_out_browse = ttk.Button(setup, text="...", width=3, command=self._choose_out)
+        self.w_out_browse.grid(row=row, column=2, sticky="we", padx=(4, 0))
+        row += 1
+        self.w_cue = ttk.Checkbutton(setup, text="Visual beep cue for the participant",
+                                     variable=self.var_cue, command=self._cue_changed)
+        self.w_cue.grid(row=row, column=0, columnspan=3, sticky="w", pady=(6, 0))
+        row += 1
+        self.w_camera = ttk.Checkbutton(setup, text="3-D view (10 Hz)", variable=self.var_camera)
+        self.w_camera.grid(row=row, column=0, columnspan=3, sticky="w")
+        row += 1
+        ttk.Button(setup, text="Show the participant window", command=self._show_participant).grid(
+            row=row, column=0, columnspan=3, sticky="we", pady=(6, 0))
+        row += 1
+        self.btn_fam = ttk.Button(setup, text="Familiarisation (task fam)",
+                                  command=lambda: self.start_trial(task="fam"))
+        self.btn_fam.grid(row=row, column=0, columnspan=3, sticky="we", pady=(10, 2))
+        row += 1
+        ttk.Separator(setup).grid(row=row, column=0, columnspan=3, sticky="we", pady=8)
+        row += 1
+        help_text = ("Esc: protective STOP (robot compliant)\n"
+                     "Ctrl+Q: save and quit\n"
+                     "Pause holds the arm; End trial saves it.")
+        ttk.Label(setup, text=help_text, style="Sub.TLabel", justify="left").grid(
+            row=row, column=0, columnspan=3, sticky="w")
+        row += 1
+        ttk.Label(setup, text="Events", style="Sub.TLabel").grid(row=row, column=0, sticky="w", pady=(8, 0))
+        row += 1
+        self.events_list = tk.Listbox(setup, height=9, width=30, font=("DejaVu Sans Mono", 8),
+                                      activestyle="none")
+        self.events_list.grid(row=row, column=0, columnspan=3, sticky="nsew")
+        setup.rowconfigure(row, weight=1)
+        setup.columnconfigure(1, weight=1)
+
+        # -- maps ------------------------------------------------------------------------------
+        centre = ttk.Frame(r, padding=(4, 0))
+        centre.grid(row=1, column=1, sticky="nsew", pady=4)
+        maps = ttk.Frame(centre)
+        maps.pack(fill="x")
+        maps.bind("<Configure>", self._maps_resized)
+        self.map_view = MapView(maps, title="Discomfort map being drawn", colour_bar=False,
+                                width=400, height=360)
+        self.map_view.grid(row=0, column=0, sticky="nw")
+        self.ref_view = MapView(maps, title="Reference map of the task (operator only)",
+                                colour_bar=True, width=460, height=360)
+        self.ref_view.grid(row=0, column=1, sticky="nw", padx=(6, 0))
+        # widths are set by _maps_resized
+        self.map_note = ttk.Label(centre, text="", style="Sub.TLabel")
+        self.map_note.pack(anchor="w", pady=(2, 0))
+        vc = ttk.Frame(centre)
+        vc.pack(fill="x", pady=(2, 0))
+        ttk.Label(vc, text="View:").pack(side="left", padx=(0, 4))
+        self.var_view = tk.StringVar(r, "layer")
+        for text, mode in (("PE x SE layer at AR", "layer"), ("maximum over AR", "max"),
+                           ("AR x SE cross-section at PE", "section")):
+            ttk.Radiobutton(vc, text=text, value=mode, variable=self.var_view,
+                            command=self._view_changed).pack(side="left", padx=(0, 8))
+        self.var_ar = tk.DoubleVar(r, 0.0)
+        self.var_pe = tk.DoubleVar(r, 40.0)
+        vc2 = ttk.Frame(centre)
+        vc2.pack(fill="x")
+        ttk.Label(vc2, text="AR layer").pack(side="left")
+        self.w_ar = ttk.Scale(vc2, from_=-90, to=90, variable=self.var_ar, length=220,
+                              command=lambda v: self._view_changed())
+        self.w_ar.pack(side="left", padx=4)
+        self.ar_label = ttk.Label(vc2, text="0 deg", width=8)
+        self.ar_label.pack(side="left")
+        ttk.Label(vc2, text="PE of the cross-section").pack(side="left", padx=(12, 0))
+        self.w_pe = ttk.Scale(vc2, from_=-20, to=160, variable=self.var_pe, length=220,
+                              command=lambda v: self._view_changed())
+        self.w_pe.pack(side="left", padx=4)
+        self.pe_label = ttk.Label(vc2, text="40 deg", width=8)
+        self.pe_label.pack(side="left")
+
+        inp = ttk.LabelFrame(centre, text="Participant input i(t) and the reference intensity, last 10 s",
+                             padding=4, style="Section.TLabelframe")
+        inp.pack(fill="both", expand=True, pady=(6, 0))
+        left_in = ttk.Frame(inp)
+        left_in.pack(side="left", fill="y")
+        self.op_bar = InputBar(left_in, orient="horizontal", thickness=30, length=300, font_size=9)
+        self.op_bar.pack(anchor="w")
+        self.beep_lamp = Lamp(left_in, text="beep sounding", diameter=26, font_size=10)
+        self.beep_lamp.pack(anchor="w", pady=(6, 0))
+        self.strip = StripChart(inp, window_s=10.0, width=520, height=150)
+        self.strip.pack(side="left", fill="both", expand=True, padx=(8, 0))
+
+        # -- live column ---------------------------------------------------------------------
+        live = ttk.Frame(r, padding=(4, 0))
+        live.grid(row=1, column=2, sticky="nse", padx=(4, 10), pady=4)
+        cam = ttk.LabelFrame(live, text="3-D view (PyBullet)", padding=4, style="Section.TLabelframe")
+        cam.pack(fill="x")
+        self._camera_photo = tk.PhotoImage(width=CAMERA_SIZE[0], height=CAMERA_SIZE[1])
+        self._camera_photo.put("#f8f9fa", to=(0, 0, CAMERA_SIZE[0], CAMERA_SIZE[1]))
+        self.camera_label = tk.Label(cam, image=self._camera_photo, compound="center",
+                                     text="The robot and the arm appear here\nwhen a trial starts.",
+                                     font=("DejaVu Sans", 10), fg="#495057", bd=0)
+        self.camera_label.pack()
+
+        self.panel_state = InfoPanel(live, "Shoulder state (deg)",
+                                     ("estimate", "reference", "true (sim)", "phase", "i / i_ref"),
+                                     value_width=28)
+        self.panel_state.pack(fill="x", pady=(6, 0))
+        self.panel_robot = InfoPanel(live, "Robot", ("mode", "stiffness", "tracking error",
+                                                     "joint margin", "task clock"), value_width=28)
+        self.panel_robot.pack(fill="x", pady=(6, 0))
+        self.panel_input = InfoPanel(live, "Input device", ("source", "connected", "fault",
+                                                            "calibration"), value_width=28)
+        self.panel_input.pack(fill="x", pady=(6, 0))
+        self.panel_timing = InfoPanel(live, "Timing", ("real-time factor", "physics lag",
+                                                       "redraw", "3-D view"), value_width=28)
+        self.panel_timing.pack(fill="x", pady=(6, 0))
+
+        self.status = ttk.Label(r, text="", style="Sub.TLabel", anchor="w", padding=(10, 2))
+        self.status.grid(row=2, column=0, columnspan=3, sticky="we")
+        r.columnconfigure(1, weight=1)
+        r.rowconfigure(1, weight=1)
+        self._task_selected()
+
+    def _maps_resized(self, event):
+        """Give both maps the same plot size (one colour bar, on the reference map, serves
+        both) and make them as tall as their width needs; the strip chart takes the rest."""
+        lm, rm_bar, rm = 52, 78, 14
+        plot_w = max((event.width - 6 - 2 * lm - rm - rm_bar) // 2, 100)
+        want_h = int(plot_w * 144 / 180 * 1.15) + 26 + 42
+        widths = (plot_w + lm + rm, event.width - 6 - (plot_w + lm + rm))
+        for v, w in zip((self.map_view, self.ref_view), widths):
+            if abs(int(v.cget("height")) - want_h) > 3 or abs(int(v.cget("width")) - w) > 3:
+                v.configure(height=want_h, width=w)
+
+    def _place_windows(self):
+        """The operator's window on the left; the participant's on a second monitor when the
+        screen is wide enough for both side by side, else at the bottom right (drag it to the
+        participant's monitor)."""
+        sw, sh = self.root.winfo_screenwidth(), self.root.winfo_screenheight()
+        w, h = min(1560, sw), min(980, sh - 20)
+        self.root.geometry(f"{w}x{h}+0+0")
+        self.root.minsize(1100, 720)
+        pw, ph = min(1000, sw), min(720, sh)
+        x = w if sw >= w + pw else max(0, sw - pw)
+        self.participant.geometry(f"{pw}x{ph}+{x}+{max(0, sh - ph)}")
+
+    def _show_participant(self):
+        self.participant.deiconify()
+        self.participant.lift()
+
+    # ------------------------------------------------------------------ set-up helpers
+    def _task_selected(self):
+        choice = self.var_task.get()
+        if choice == "file" and not self.task_file:
+            self._choose_task_file()
+            return
+        try:
+            from bullet_therapy.tasks import load_task
+            t = load_task(self.task_file if choice == "file" else choice)
+            desc = t.description or t.name
+            self.task_desc.configure(text=f"{t.name}: {t.n_phases} phase(s), {t.duration_s:.0f} s. {desc}")
+        except Exception as e:  # noqa: BLE001 - shown, not raised: the operator picks again
+            self.task_desc.configure(text=f"cannot load: {e}")
+            return
+        if self.loop is None:
+            self._preview_task(t)
+
+    def _preview_task(self, task):
+        """Before the first trial: the selected task's path and reference map."""
+        self._preview = task.reference_map() if task.has_reference else None
+        waypoints = task.waypoints_deg if task.n_phases else None
+        for v in (self.map_view, self.ref_view):
+            v.set_path(waypoints)
+        self.ref_view.set_note(self._reference_note(task))
+        self.map_view.set_note("drawn here as the participant presses")
+        if hasattr(self, "participant"):
+            self.participant.plot.set_path(waypoints)
+        self._next_frame = 0.0
+
+    @staticmethod
+    def _reference_note(task):
+        if task.familiarisation is not None:
+            return "familiarisation: no map; levels are played as beeps"
+        if not task.has_reference:
+            return "no reference map (free mode)"
+        return ""
+
+    def _choose_task_file(self):
+        path = None if self.autostart else filedialog.askopenfilename(
+            parent=self.root, title="Task file", filetypes=(("Task JSON", "*.json"), ("All files", "*")))
+        if path:
+            self.task_file = path
+            self.var_task.set("file")
+        elif not self.task_file:
+            self.var_task.set("A")
+        self._task_selected()
+
+    def _choose_out(self):
+        path = filedialog.askdirectory(parent=self.root, title="Folder for the session files",
+                                       initialdir=self.var_out.get() or ".")
+        if path:
+            self.var_out.set(path)
+
+    def _scan_ports(self):
+        try:
+            from bullet_therapy.potentiometer import list_ports
+            ports = [p.device for p in list_ports()]
+        except Exception as e:  # noqa: BLE001 - pyserial missing or no permission
+            ports = []
+            self._set_status(f"cannot list serial ports: {e}")
+        self.w_port.configure(values=("auto",) + tuple(ports))
+        self._set_status(f"serial ports: {', '.join(ports) if ports else 'none found'}")
+
+    def _port_spec(self):
+        port = self.var_port.get().strip() or "auto"
+        return f"serial:{port}"
+
+    def calibrate(self):
+        """Guided calibration of the serial board (rest, then full press), saved per board."""
+        if self.state in ("running", "paused", "preparing"):
+            return
+        try:
+            from bullet_therapy import potentiometer
+        except ImportError as e:
+            self._report(f"calibration needs bullet_therapy.potentiometer: {e}")
+            return
+        lines = []
+
+        class _Out:
+            def write(s, text):
+                lines.append(text)
+                self._set_status(text.strip().splitlines()[-1] if text.strip() else "")
+                self.root.update_idletasks()
+
+            def flush(s):
+                pass
+
+        def prompt(text):
+            messagebox.showinfo("Calibrate the button", text + "\n\nClick OK when ready.", parent=self.root)
+            self._set_status("reading the board: hold still ...")
+            self.root.update_idletasks()
+
+        try:
+            cal = potentiometer.calibrate(self._port_spec(), prompt=prompt, out=_Out())
+        except BadInput as e:
+            self._report(str(e))
+            return
+        except Exception as e:  # noqa: BLE001 - a device problem, told to the operator
+            self._report(f"calibration failed: {e}")
+            return
+        self._set_status(f"calibrated: rest {cal.rest}, full {cal.full}")
+
+    def _volume_changed(self):
+        if self.audio is not None:
+            try:
+                self.audio.set_volume(self.var_volume.get() / 100.0)
+            except Exception:  # noqa: BLE001 - a volume change never stops a trial
+                pass
+
+    def _cue_changed(self):
+        self.participant.set_visual_cue(self.var_cue.get())
+
+    def _view_changed(self):
+        res = self.loop.map.resolution_deg if self.loop is not None else 4.0
+        ar = round(self.var_ar.get() / res) * res
+        pe = -20.0 + round((self.var_pe.get() + 20.0) / res) * res
+        ar = min(max(ar, -90.0), 90.0)
+        pe = min(max(pe, -20.0), 160.0)
+        self.ar_label.configure(text=f"{ar:g} deg")
+        self.pe_label.configure(text=f"{pe:g} deg")
+        self.view = View(self.var_view.get(), ar, pe)
+        self._next_frame = 0.0
+
+    def _set_status(self, text):
+        self.status.configure(text=text)
+
+    def _report(self, text, title="bullet_therapy"):
+        """Tell the operator: a dialog, or one line on stderr with --autostart (no dialogs)."""
+        self.last_error = text
+        self._set_status(text)
+        if self.autostart:
+            print(f"bullet-therapy: {text}", file=sys.stderr)
+        else:
+            messagebox.showerror(title, text, parent=self.root)
+
+    def _refresh_controls(self):
+        trial = self.state in ("running", "paused", "preparing")
+        setup_state = "disabled" if trial else "normal"
+        for w in (self.w_participant, self.w_run, self.w_out, self.w_port):
+            w.configure(state=setup_state)
+        for w in (self.w_side, self.w_task, self.w_input, self.w_audio):
+            w.configure(state="disabled" if trial else "readonly")
+        for w in (self.w_task_file, self.w_out_browse, self.w_camera, self.btn_fam):
+            w.configure(state=setup_state)
+        serial = self.var_input.get() == "serial"
+        self.w_port.configure(state="normal" if serial and not trial else "disabled")
+        for w in (self.w_port_refresh, self.w_calibrate):
+            w.configure(state="normal" if serial and not trial else "disabled")
+        self.btn_start.configure(state="disabled" if trial else "normal")
+        self.btn_pause.configure(state="normal" if self.state in ("running", "paused") else "disabled",
+                                 text="Resume" if self.state == "paused" else "Pause")
+        self.btn_end.configure(state="normal" if self.state in ("running", "paused") else "disabled")
+        unsaved = self.loop is not None and self.saved_path is None and self.state == "ended"
+        self.btn_save.configure(state="normal" if unsaved else "disabled")
+        label = {"idle": "READY", "preparing": "PREPARING", "running": "RUNNING", "paused": "PAUSED",
+                 "ended": "ENDED", "stopped": "STOPPED"}
+        shown = "stopped" if (self.loop is not None and self.loop.stopped) else self.state
+        self.state_badge.configure(text=label[shown], bg=STATE_COLOURS[shown])
+
+    # ------------------------------------------------------------------ the trial
+    def _trial_args(self, task=None):
+        from bullet_therapy.app import trial_options
+
+        base = trial_options()
+        opts = {k: getattr(self.args, k) for k in vars(base) if hasattr(self.args, k)
+                and k not in ("command", "headless")}
+        choice = task or self.var_task.get()
+        opts["task"] = self.task_file if choice == "file" else choice
+        if choice != (self.args.task if self.args.task in TASK_CHOICES else "file"):
+            opts["duration"] = None
+        if opts["task"] in ("A", "B", "C", "fam"):
+            opts["duration"] = None
+        opts["participant"] = self.var_participant.get().strip() or "01"
+        opts["side"] = self.var_side.get()
+        run = self.var_run.get().strip()
+        if run in ("", "auto"):
+            opts["run"] = None
+        else:
+            try:
+                opts["run"] = int(run)
+                if opts["run"] < 1:
+                    raise ValueError
+            except ValueError:
+                raise BadInput(f"run: expected a whole number >= 1 or 'auto', got {run!r}") from None
+        kind = self.var_input.get()
+        opts["input"] = self._port_spec() if kind == "serial" else kind
+        opts["audio"] = self.var_audio.get()
+        opts["out"] = self.var_out.get().strip() or "runs"
+        # headless=False: the GUI's operator decides about a long discomfort hold (no timeout)
+        opts["headless"] = False
+        return trial_options(**opts)
+
+    def _make_source(self, args):
+        kind = _input_kind(args.input)
+        if kind == "keyboard":
+            from bullet_therapy.button_inputs import KeyboardInput
+            return KeyboardInput()
+        if kind == "slider":
+            from bullet_therapy.button_inputs import SliderInput
+            return SliderInput()
+        if kind == "serial":
+            from bullet_therapy.potentiometer import PotentiometerInput
+            return PotentiometerInput(args.input)
+        return None       # sim: build_trial makes the simulated participant from the seed
+
+    def start_trial(self, task=None):
+        """Build the trial from the set-up column (or the command line), settle the robot at
+        the start pose and start the real-time loop."""
+        if self.closed or self.state in ("running", "paused", "preparing"):
+            return False
+        if self.loop is not None and self.saved_path is None:
+            if not self.save():
+                return False
+        self._teardown_trial()
+        if task is not None:
+            self.var_task.set(task)
+        self.state = "preparing"
+        self._refresh_controls()
+        self._set_status("preparing: checking the path and settling the robot at the start pose ...")
+        self.participant.set_message("Please wait: the robot is getting ready.")
+        self.root.update_idletasks()
+        from bullet_therapy.app import build_trial
+
+        loop = source = None
+        try:
+            args = self._trial_args(task)
+            source = self._make_source(args)
+            loop = build_trial(args, source)
+            loop.begin()
+        except (BadInput, ValueError, OSError) as e:
+            if loop is not None:
+                self._close_loop(loop)
+            elif source is not None:
+                source.close()
+            self.state = "idle"
+            self._refresh_controls()
+            self._report(f"cannot start the trial: {e}")
+            if self.autostart:
+                self.exit_status = 2
+                self.root.after(10, self._destroy)
+            return False
+        self.loop = loop
+        self.saved_path = None
+        self.trial_args = args
+        self._open_audio(args)
+        self.driver = RealtimeDriver(loop, on_sample=self._on_sample)
+        from bullet_therapy.button_inputs import EventClock
+        self._event_clock = EventClock(clock=self.driver.session_now)
+        self.trail.clear()
+        self.hist.clear()
+        self._on_sample(loop)
+        self._events_shown = 0
+        self.events_list.delete(0, "end")
+        waypoints = loop.task.waypoints_deg if loop.task.n_phases else None
+        for v in (self.map_view, self.ref_view):
+            v.set_path(waypoints)
+        self.ref_view.set_note(self._reference_note(loop.task))
+        self.map_view.set_note("")
+        kind = _input_kind(args.input)
+        key_table = None
+        if kind == "keyboard":
+            from bullet_therapy.button_inputs import KEY_TABLE
+            key_table = KEY_TABLE
+        self.participant.configure_for(kind, key_table, self.var_cue.get(), waypoints)
+        self.state = "running"
+        self._refresh_controls()
+        t = loop.task
+        self.head_title.configure(text=f"sub-{loop.config.participant}  task {t.label}  "
+                                       f"run {loop.config.run if loop.config.run else 'next'}  -  {t.name}")
+        self._set_status(f"running: input {loop.source.name}, audio {loop.config.audio}; "
+                         f"Esc = protective stop")
+        if kind == "keyboard":
+            self.root.focus_force()
+        # Draw everything once (first layouts, the first 3-D frame) before the clock starts,
+        # so that session time 0 is not already late.
+        self._draw_frame(force=True)
+        if self.var_camera.get() and not args.pybullet_gui:
+            self._draw_camera()
+        self.root.update_idletasks()
+        self.driver.start()
+        if self.audio is not None:
+            self.audio.start(session_t0=self.driver.wall0)
+            self.audio.schedule(loop.beeps.onsets, loop.beeps.next_onset)
+            loop.audio = self.audio
+        self._next_frame = self._next_camera = self._next_panel = 0.0
+        return True
+
+    def _open_audio(self, args):
+        choice = args.audio
+        self.audio = None
+        if choice == "wav":
+            self.loop.config.audio = "wav"       # save_trial renders the track beside the file
+            return
+        try:
+            from bullet_therapy.audio import open_audio
+            sink, message = open_audio(choice, volume=self.var_volume.get() / 100.0)
+        except BadInput as e:
+            sink, message = None, f"{e}; the beeps are only logged"
+        except ImportError:
+            sink, message = None, "audio: no audio module in this version: the beeps are only logged"
+        if message:
+            print(message, file=sys.stderr)
+            self._set_status(message)
+        self.audio = sink
+        self.loop.config.audio = sink.name if sink is not None else "none"
+        if sink is not None and sink.name == "none" and not self.var_cue.get():
+            self.var_cue.set(True)          # no sound: the participant needs the visual cue
+
+    def toggle_pause(self):
+        if self.driver is None:
+            return
+        if self.state == "running":
+            self.driver.pause()
+            if self.loop.paused:
+                self.state = "paused"
+                if self.audio is not None:
+                    self.audio.mute(True)
+        elif self.state == "paused":
+            self.driver.resume()
+            if not self.loop.paused:
+                self.state = "running"
+                # the session clock stood still: learn the X clock's offset afresh
+                from bullet_therapy.button_inputs import EventClock
+                self._event_clock = EventClock(clock=self.driver.session_now)
+                if self.audio is not None:
+                    # re-bind session time to the wall clock: the session clock stood still
+                    self.audio.start(session_t0=self.driver.due_wall(0))
+                    self.audio.mute(False)
+        self._refresh_controls()
+
+    def end_trial(self, reason="operator"):
+        """End the running trial now (the robot holds where it is) and save it."""
+        if self.state not in ("running", "paused") or self.loop is None:
+            return
+        loop = self.loop
+        if not loop.done:
+            loop.end(f"by the {reason}")
+        self.driver.finish()
+        self._trial_over()
+
+    def protective_stop(self):
+        """The protective stop (STOP button, Escape in either window): the robot goes compliant
+        before the next physics step, the event is logged, the data is kept and saved."""
+        loop = self.loop
+        if loop is None:
+            self._set_status("protective stop: no trial (the robot is not moving)")
+            return
+        if self.saved_path is None:
+            loop.protective_stop("operator")
+        else:
+            loop.world.set_mode("compliant")      # after a saved trial: nothing more to log
+        self._set_status("PROTECTIVE STOP: the robot is compliant; the data is kept")
+        if self.state in ("running", "paused"):
+            self._trial_over()
+        self._refresh_controls()
+
+    def _trial_over(self):
+        """The trial has ended (path done, stop, protective stop, hold timeout): save it."""
+        loop = self.loop
+        self.state = "ended"
+        if self.audio is not None:
+            try:
+                self.audio.close()
+            except Exception:  # noqa: BLE001
+                pass
+        why = "PROTECTIVE STOP" if loop.stopped else (f"ended: {loop.ended}" if loop.ended else "done")
+        self.save()
+        if loop.stopped:
+            reason = next((e["detail"] for e in reversed(loop.events) if e["kind"] == "protective_stop"), "")
+            self.participant.set_message("STOPPED", "The robot has let go: you can move your arm freely.",
+                                         colour="#ff6b6b")
+            self._set_status(f"PROTECTIVE STOP ({reason}): the robot is compliant; "
+                             + (f"saved {self.saved_path}" if self.saved_path else "NOT SAVED yet"))
+        else:
+            self.participant.set_message("Done. Thank you!", "The trial is over.")
+            if self.saved_path:
+                self._set_status(f"{why}: saved {self.saved_path}")
+        self._draw_frame(force=True)
+        self._refresh_controls()
+
+    def save(self):
+        """Write the trial's session file (once). True if it is saved."""
+        loop = self.loop
+        if loop is None:
+            return True
+        if self.saved_path is not None:
+            return True
+        if self.state in ("running", "paused"):
+            self.end_trial("operator")
+            return self.saved_path is not None
+        from bullet_therapy.app import save_trial
+
+        try:
+            path, arrays = save_trial(loop, self.trial_args.out)
+        except Exception as e:  # noqa: BLE001 - the operator must know, and can retry
+            self._report(f"could not save the trial: {e}", title="Save failed")
+            self._refresh_controls()
+            return False
+        self.saved_path = path
+        self.saved_paths.append(path)
+        score = float(arrays["intensity_score"])
+        mscore = float(arrays["map_score"])
+        print(f"{path}  duration {float(arrays['t'][-1]) if len(arrays['t']) else 0.0:.1f} s  "
+              f"intensity_score {score:.3f}  map_score {mscore:.3f}", flush=True)
+        self._set_status(f"saved {path}")
+        self._refresh_controls()
+        return True
+
+    def _close_loop(self, loop):
+        for close in (getattr(loop.source, "close", None), getattr(loop.world, "close", None)):
+            try:
+                if close is not None:
+                    close()
+            except Exception:  # noqa: BLE001
+                pass
+
+    def _teardown_trial(self):
+        if self.loop is not None:
+            self._close_loop(self.loop)
+        if self.audio is not None:
+            try:
+                self.audio.close()
+            except Exception:  # noqa: BLE001
+                pass
+        self.loop = self.driver = self.audio = None
+        self._event_clock = None
+
+    def quit(self):
+        """Ctrl+Q, or a window closed: save what is not saved, close everything, exit 0."""
+        if self.closed:
+            return
+        if self.loop is not None and self.saved_path is None:
+            if self.state in ("running", "paused"):
+                self.end_trial("operator (quit)")
+            if self.saved_path is None and not self.save():
+                if self.autostart or not messagebox.askyesno(
+                        "Quit without saving?", f"The trial could not be saved ({self.last_error}). "
+                        "Quit anyway and lose it?", parent=self.root):
+                    if self.autostart:
+                        self.exit_status = 1
+                    else:
+                        return
+        self._destroy()
+
+    def _destroy(self):
+        if self.closed:
+            return
+        self.closed = True
+        if self._tick_id is not None:
+            try:
+                self.root.after_cancel(self._tick_id)
+            except tk.TclError:
+                pass
+        self._teardown_trial()
+        try:
+            self.root.destroy()
+        except tk.TclError:
+            pass
+
+    # ------------------------------------------------------------------ input events
+    def _typing(self):
+        try:
+            w = self.root.focus_get()
+        except (KeyError, tk.TclError):
+            return False
+        if w is None:
+            return False
+        return w.winfo_class() in ("TEntry", "Entry", "TSpinbox", "Spinbox", "TCombobox") and \
+            str(w.cget("state")) == "normal"
+
+    def _keyboard(self, presses=True):
+        """The keyboard input source, if the trial has one: presses count only while the
+        trial runs; releases always (a key let go during a pause must not stay held)."""
+        src = self.loop.source if self.loop is not None else None
+        if not hasattr(src, "key_down") or self.driver is None:
+            return None
+        return src if (self.state == "running" or not presses) else None
+
+    def _event_time(self, event):
+        """The event's time on the session clock (Tk's event.time through an EventClock),
+        never later than the session clock itself."""
+        now = self.driver.session_now()
+        if self._event_clock is None:
+            return now
+        return min(self._event_clock(getattr(event, "time", 0) or 0), now)
+
+    def _key_down(self, event):
+        kb = self._keyboard()
+        if kb is not None and not self._typing():
+            kb.key_down(event.keysym, self._event_time(event))
+
+    def _key_up(self, event):
+        kb = self._keyboard(presses=False)
+        if kb is not None and not self._typing():
+            kb.key_up(event.keysym, self._event_time(event))
+
+    def _focus_out(self, event):
+        def check():
+            try:
+                focused = self.root.focus_get()
+            except (KeyError, tk.TclError):
+                focused = None
+            kb = self._keyboard(presses=False)
+            if focused is None and kb is not None:
+                kb.release_all(self.driver.session_now())
+        if not self.closed:
+            self.root.after(30, check)
+
+    def _slider_drag(self, level):
+        src = self.loop.source if self.loop is not None else None
+        if self.state == "running" and hasattr(src, "drag"):
+            src.drag(level, self.driver.session_now())
+
+    def _slider_release(self):
+        src = self.loop.source if self.loop is not None else None
+        if self.driver is not None and hasattr(src, "release"):
+            src.release(self.driver.session_now())
+
+    # ------------------------------------------------------------------ the tick
+    def _on_sample(self, loop):
+        last = loop.last
+        if not last:
+            return
+        self.hist.append((last["t"], last["intensity"], last["reference_intensity"]))
+        self.trail.add(last["alpha_hat"])
+
+    def _tick(self):
+        """One after() tick: physics due now, then a frame, the 3-D view or the numbers."""
+        if self.closed:
+            return
+        try:
+            self._tick_body()
+        except Exception:  # noqa: BLE001 - an internal error: make the robot safe, keep the data
+            self._internal_error()
+        if not self.closed:
+            self._tick_id = self.root.after(TICK_MS, self._tick)
+
+    def _tick_body(self):
+        clock = time.perf_counter
+        d = self.driver
+        start = clock()
+        if self._after_heavy is not None:
+            # Tk repaints the canvases between our ticks: learn how long that takes after a
+            # frame or a 3-D view, so the physics can run that much ahead before the next one.
+            kind, end = self._after_heavy
+            gap = max(start - end - TICK_MS / 1000.0, 0.0)
+            self._repaint[kind] = 0.8 * self._repaint[kind] + 0.2 * min(gap, 0.05)
+            self._after_heavy = None
+        if d is not None:
+            ran = d.tick(lookahead_s=LOOKAHEAD_S)
+            if self.state in ("running", "paused") and (self.loop.done or d.ended):
+                self._trial_over()
+            if ran and self.loop is not None:
+                # fast path: the participant's input reaches the screen within a sample
+                i = self.loop.last.get("intensity")
+                prev = self._bars_value
+                same = prev is not None and (i == prev or (i != i and prev != prev))
+                if i is not None and not same:
+                    self._bars_value = i
+                    self.op_bar.set(i)
+                    self.participant.bar.set(i)
+        now = clock()
+        if now >= self._next_frame:
+            if d is not None:
+                d.tick(lookahead_s=LOOKAHEAD_S + self._frame_cost + self._repaint["frame"])
+            t0 = clock()
+            self._draw_frame()
+            t1 = clock()
+            self._frame_cost = 0.8 * self._frame_cost + 0.2 * (t1 - t0)
+            self._next_frame = max(self._next_frame + FRAME_S, t0 + FRAME_S / 2)
+            self._after_heavy = ("frame", t1)
+        elif d is not None and now >= self._next_camera:
+            if self.var_camera.get() and not self.trial_args.pybullet_gui:
+                d.tick(lookahead_s=LOOKAHEAD_S + self._camera_cost + self._repaint["camera"])
+                t0 = clock()
+                self._draw_camera()
+                t1 = clock()
+                self._camera_cost = 0.8 * self._camera_cost + 0.2 * (t1 - t0)
+                self._after_heavy = ("camera", t1)
+            self._next_camera = max(self._next_camera + CAMERA_S, now + CAMERA_S / 2)
+        elif now >= self._next_panel:
+            if d is not None:
+                d.tick(lookahead_s=LOOKAHEAD_S)
+            t0 = clock()
+            self._draw_panels()
+            self._next_panel = max(self._next_panel + PANEL_S, now + PANEL_S / 2)
+            self._after_heavy = ("panel", clock())
+
+    def _internal_error(self):
+        text = traceback.format_exc()
+        print(text, file=sys.stderr)
+        self.exit_status = 1
+        loop = self.loop
+        if loop is not None:
+            try:
+                if self.saved_path is None:
+                    loop.protective_stop("internal error in the GUI")
+                else:
+                    loop.world.set_mode("compliant")
+            except Exception:  # noqa: BLE001
+                pass
+            if self.state in ("running", "paused"):
+                self.state = "ended"
+                try:
+                    self.save()
+                except Exception:  # noqa: BLE001
+                    pass
+            self.driver = None       # no more physics from a broken tick
+        if not self._error_reported:
+            self._error_reported = True
+            self._set_status("INTERNAL ERROR (see the terminal): the robot was made compliant, "
+                             "the trial saved; please report it")
+        self._refresh_controls()
+
+    # ------------------------------------------------------------------ drawing
+    def _draw_frame(self, force=False):
+        loop, d = self.loop, self.driver
+        self.frames.hit()
+        if loop is None:
+            if getattr(self, "_preview", None) is not None:
+                self.ref_view.show(self._preview, self.view)
+            return
+        last = loop.last
+        i = last.get("intensity", 0.0)
+        t_now = d.session_now() if d is not None else last.get("t", 0.0)
+        self.op_bar.set(i)
+        lead = getattr(self.audio, "lead_s", 0.0) if self.audio is not None else 0.0
+        beeping = self.state == "running" and loop.beeps.sounding(t_now - lead)
+        self.beep_lamp.set(beeping)
+        if self.hist:
+            step = max(1, len(self.hist) // 400)
+            h = list(self.hist)[::-1][::step][::-1]
+            ts, ii, rr = zip(*h)
+            self.strip.set(ts, ii, rr, last.get("t", t_now))
+        if self.map_view.show(loop.map, self.view):
+            self.map_puts.hit()
+        self.ref_view.show(loop.reference, self.view)
+        alpha_hat, alpha_ref = last.get("alpha_hat"), last.get("alpha_ref")
+        self.map_view.set_state(alpha_hat, alpha_ref)
+        self.map_view.set_trail(self.trail)
+        self.ref_view.set_state(alpha_hat, alpha_ref)
+        phase = int(loop.task.phase(loop.tau)) if loop.task.n_phases else None
+        for v in (self.map_view, self.ref_view):
+            v.set_phase(phase)
+        self.participant.show(i, alpha_hat, alpha_ref, beeping, phase)
+        self._bars_value = i
+        self._participant_message(phase)
+        self._head(t_now, phase)
+        while self._events_shown < len(loop.events):
+            e = loop.events[self._events_shown]
+            self.events_list.insert("end", f"{e['t']:7.2f} s  {e['kind']}  {e['detail']}")
+            if e["kind"] in ("protective_stop", "input_fault", "discomfort_hold", "hold_timeout"):
+                self.events_list.itemconfigure("end", foreground="#c92a2a")
+            self.events_list.see("end")
+            self._events_shown += 1
+
+    def _head(self, t_now, phase):
+        loop = self.loop
+        dur = loop.duration_s
+        n = loop.task.n_phases
+        ph = f"phase {phase} of {n}" if phase else "no phases"
+        self.head_sub.configure(text=f"session time {min(t_now, 1e9):6.1f} s   task {100 * loop.progress:5.1f} % "
+                                     f"of {dur:.0f} s   {ph}   input {loop.source.name}   audio {loop.config.audio}")
+
+    def _participant_message(self, phase):
+        loop = self.loop
+        if self.state == "running":
+            fam = loop.task.familiarisation
+            if fam is not None:
+                t = loop.last.get("t", 0.0)
+                if t < fam.explore_s:
+                    self.participant.set_message("Try the button", "The beeps follow your press: "
+                                                 "press harder, they come faster.")
+                else:
+                    self.participant.set_message("Press what you hear", "Match the button to the beep rate.")
+            elif loop.rate <= 0 and loop.config.mode == "therapy":
+                self.participant.set_message("The robot is holding", "It waits until the "
+                                             "discomfort has passed.")
+            else:
+                n = loop.task.n_phases
+                mode = loop.config.mode
+                text = ("Relax: the robot moves your arm" if mode == "therapy"
+                        else "Move your arm; press when it is uncomfortable")
+                self.participant.set_message(text, f"movement {phase} of {n}" if phase else "")
+        elif self.state == "paused":
+            self.participant.set_message("Paused", "The robot holds your arm still.")
+
+    def _draw_camera(self):
+        loop = self.loop
+        if loop is None:
+            return
+        rgb = loop.world.camera_image(*CAMERA_SIZE)
+        self._camera_photo.configure(data=ppm_bytes(rgb), format="PPM")
+        if self.camera_label.cget("text"):
+            self.camera_label.configure(text="")
+
+    def _draw_panels(self):
+        loop, d = self.loop, self.driver
+        if loop is None:
+            return
+        last = loop.last
+        st = loop.world.status()
+        ae = st.get("tracking_error_deg")
+        phase = int(loop.task.phase(loop.tau)) if loop.task.n_phases else None
+        i, ir = last.get("intensity", math.nan), last.get("reference_intensity", math.nan)
+        self.panel_state.update_values({
+            "estimate": fmt_deg(last.get("alpha_hat")),
+            "reference": fmt_deg(last.get("alpha_ref")),
+            "true (sim)": fmt_deg(last.get("alpha_true")),
+            "phase": f"{phase} of {loop.task.n_phases}" if phase else "-",
+            "i / i_ref": f"{i:.2f} / {ir:.2f}" if ir == ir else (f"{i:.2f} / -" if i == i else "- / -"),
+        })
+        k = st.get("stiffness", (0, 0))
+        err = float(np.max(np.abs(ae))) if ae is not None else math.nan
+        margin = st.get("min_joint_margin_deg", math.nan)
+        rate = loop.rate
+        clock = ("advancing" if rate == 1.0 else "holding" if rate == 0 else
+                 "backing off" if rate < 0 else f"rate {rate:g}")
+        if loop.stopped:
+            clock = "STOPPED"
+        elif self.state == "paused":
+            clock = "paused"
+        elif self.state == "ended":
+            clock = "ended"
+        self.panel_robot.update_values({
+            "mode": st.get("mode", "-") + ("  (protective stop)" if loop.stopped else ""),
+            "stiffness": f"{k[0]:g} N/m, {k[1]:g} Nm/rad",
+            "tracking error": f"{err:.1f} deg (worst axis)",
+            "joint margin": f"{margin:.0f} deg" if math.isfinite(margin) else "-",
+            "task clock": clock,
+        }, styles={"mode": "Warn.TLabel" if st.get("mode") == "compliant" and loop.stopped else "Value.TLabel",
+                   "task clock": "Warn.TLabel" if clock in ("STOPPED", "holding", "backing off") else "Value.TLabel"})
+        src = loop.source
+        healthy = bool(getattr(src, "healthy", True))
+        faults = sum(1 for e in loop.events if e["kind"] == "input_fault")
+        cal = getattr(src, "calibration", None)
+        if cal is not None:
+            cal_text = f"rest {cal.rest}, full {cal.full} ({getattr(src, 'calibration_source', '')})"
+        elif src.name == "sim":
+            cal_text = "simulated (seed %d)" % loop.config.seed
+        else:
+            cal_text = "on-screen, none needed"
+        self.panel_input.update_values({
+            "source": src.name,
+            "connected": "yes" if healthy else "NO",
+            "fault": ("NO READING NOW" if i != i else "none") + (f" ({faults} so far)" if faults else ""),
+            "calibration": cal_text,
+        }, styles={"connected": "Value.TLabel" if healthy else "Warn.TLabel",
+                   "fault": "Warn.TLabel" if i != i else "Value.TLabel"})
+        if d is not None:
+            s = d.stats
+            recent = s.lateness[-100:]
+            now_lag = max(recent) if recent else math.nan
+            worst = s.max_lateness
+            rtf = d.realtime_factor()
+            running = self.state == "running"
+            self.panel_timing.update_values({
+                "real-time factor": (f"{rtf:.2f}" if rtf == rtf else "-") if running else "- (not running)",
+                "physics lag": (f"{1000 * now_lag:.1f} ms now, {1000 * worst:.1f} max" if running
+                                else f"{1000 * worst:.1f} ms max in the trial"),
+                "redraw": f"{self.frames.rate():.0f} fps, map {self.map_puts.rate():.0f}/s",
+                "3-D view": (f"{1000 * self._camera_cost:.1f} ms a frame at 10 Hz" if self.var_camera.get()
+                             and not self.trial_args.pybullet_gui else "off"),
+            })
+        res = loop.map.resolution_deg
+        self.map_note.configure(text=f"{self.view.title()} (grid {res:g} deg, map max "
+                                     f"{float(loop.map.values.max()):.2f}).  Red dot: estimate; "
+                                     f"circles: earlier states; blue: path, + robot target")
+
+    # ------------------------------------------------------------------ running
+    def run(self):
+        """Tk's main loop until the windows close; returns the exit status."""
+        try:
+            self.root.mainloop()
+        except KeyboardInterrupt:
+            self.quit()
+        if not self.closed:
+            self.quit()
+        return self.exit_status
+
+    def pump(self, seconds, until=None):
+        """Process Tk events for ``seconds`` (tests, bench), or until ``until()`` is true."""
+        end = time.perf_counter() + seconds
+        while time.perf_counter() < end and not self.closed:
+            self.root.update()
+            if until is not None and until():
+                return True
+            time.sleep(0.001)
+        return until() if until is not None else True

@@ -1,0 +1,400 @@
+"""The operator's and the participant's windows, in a real X server (Xvfb) with real Tk.
+
+The tests start their own Xvfb on a free display number (skipped, with the reason, where Xvfb
+is not installed: ``apt-get install xvfb xdotool imagemagick``), run trials with the simulated
+participant, the on-screen slider and the keyboard, and drive the windows with generated events
+(``event_generate``) and real X key events (``xdotool``). Screenshots of both windows land in
+``screenshots/`` (git-ignored) for a person to look at.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+SHOTS = ROOT / "screenshots"
+
+pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
+
+
+# ----------------------------------------------------------------------------- fixtures
+
+def _die_with_parent():
+    """In the Xvfb child (Linux): SIGTERM when the process that started it dies, so a test
+    run killed half-way does not leave an X server behind."""
+    try:
+        import ctypes
+        import signal
+        ctypes.CDLL(None).prctl(1, signal.SIGTERM)     # PR_SET_PDEATHSIG
+    except Exception:
+        pass
+
+
+def _free_display():
+    for n in range(90, 400):
+        if not (Path(f"/tmp/.X{n}-lock").exists() or Path(f"/tmp/.X11-unix/X{n}").exists()):
+            return n
+    raise RuntimeError("no free X display number")
+
+
+@pytest.fixture(scope="session")
+def xdisplay():
+    """A private Xvfb for the whole session; DISPLAY points at it while the tests run."""
+    if shutil.which("Xvfb") is None:
+        pytest.skip("Xvfb is not installed (apt-get install xvfb xdotool imagemagick): the GUI "
+                    "tests need a real X server")
+    try:
+        import tkinter  # noqa: F401
+    except ImportError:
+        pytest.skip("this Python has no tkinter")
+    n = _free_display()
+    proc = subprocess.Popen(["Xvfb", f":{n}", "-screen", "0", "1600x1000x24", "-nolisten", "tcp"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            preexec_fn=_die_with_parent)
+    sock = Path(f"/tmp/.X11-unix/X{n}")
+    for _ in range(100):
+        if sock.exists() or proc.poll() is not None:
+            break
+        time.sleep(0.05)
+    if proc.poll() is not None or not sock.exists():
+        pytest.skip(f"Xvfb :{n} did not start")
+    old = os.environ.get("DISPLAY")
+    os.environ["DISPLAY"] = f":{n}"
+    SHOTS.mkdir(exist_ok=True)
+    yield f":{n}"
+    if old is None:
+        os.environ.pop("DISPLAY", None)
+    else:
+        os.environ["DISPLAY"] = old
+    proc.terminate()
+    try:
+        proc.wait(5)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+
+
+@pytest.fixture
+def short_task(tmp_path):
+    """A 9 s task that starts at the edge of a discomfort cloud: the simulated participant
+    presses within a few seconds, so the map grows early."""
+    path = tmp_path / "near.json"
+    path.write_text(json.dumps({
+        "name": "near", "description": "test task: PE 40 -> 70 at SE 90 through a cloud",
+        "start_deg": [0, 40, 90], "waypoints_deg": [[0, 40, 90], [0, 70, 90]],
+        "speed_deg_s": 4.0, "clouds": [{"center_deg": [0, 48, 90], "intensity": 0.9}]}))
+    return str(path)
+
+
+def _app(tmp_path, *argv):
+    import tkinter as tk
+
+    from bullet_therapy.cli import build_parser
+    from gui.operator_window import OperatorApp
+
+    args = build_parser().parse_args(["gui", "--out", str(tmp_path / "runs"), *argv])
+    return OperatorApp(args, root=tk.Tk(className="bullet_therapy"))
+
+
+def _shot(app, name):
+    """Screenshots of both windows (each raised first) into screenshots/NAME_*.png."""
+    if shutil.which("import") is None:
+        return
+    for suffix, win in (("operator", app.root), ("participant", app.participant)):
+        win.lift()
+        app.pump(0.25)
+        wid = win.wm_frame()
+        subprocess.run(["import", "-window", wid, str(SHOTS / f"{name}_{suffix}.png")],
+                       check=False, timeout=20, capture_output=True)
+
+
+def _press_button(app, button):
+    """Click a ttk button with generated pointer events (Enter, press, release)."""
+    app.pump(0.05)
+    w, h = button.winfo_width(), button.winfo_height()
+    button.event_generate("<Enter>", x=w // 2, y=h // 2)
+    button.event_generate("<ButtonPress-1>", x=w // 2, y=h // 2)
+    button.event_generate("<ButtonRelease-1>", x=w // 2, y=h // 2)
+    app.pump(0.05)
+
+
+def _key(widget, sequence):
+    widget.focus_force()
+    widget.update()
+    widget.event_generate(sequence)
+
+
+def _events(path):
+    from bullet_therapy.session_file import read_session
+
+    s = read_session(path)
+    return s, [e["kind"] for e in s.events]
+
+
+# ----------------------------------------------------------------------------- tests
+
+def test_autostart_sim_map_grows_then_escape_stops_and_ctrl_q_saves(xdisplay, tmp_path, short_task):
+    app = _app(tmp_path, "--task", short_task, "--input", "sim", "--autostart", "--audio", "none")
+    try:
+        assert app.pump(10, until=lambda: app.state == "running"), app.last_error
+        loop = app.loop
+        app.pump(0.5)
+        before = app.map_view.image_array().copy()
+        assert before.shape[0] > 100 and before.shape[1] > 100
+        # the simulated participant hears the beeps speed up and presses: the map grows
+        assert app.pump(8, until=lambda: float(loop.map.values.max()) > 0.3)
+        app.pump(0.3)
+        after = app.map_view.image_array()
+        assert before.shape == after.shape
+        changed = np.any(before != after, axis=2).mean()
+        assert changed > 0.002, f"only {changed:.2%} of the map's pixels changed"
+        assert app.map_view.image_puts >= 2
+        # the reference map beside it shows the task's cloud, the participant window never a map
+        assert app.ref_view.image_array().max() > 200
+        def widgets(w):
+            yield w
+            for c in w.winfo_children():
+                yield from widgets(c)
+        from gui.map_view import MapView
+        assert not any(isinstance(w, MapView) for w in widgets(app.participant))
+        assert sum(isinstance(w, MapView) for w in widgets(app.root)) == 2
+        # real time: the session clock keeps up with the wall clock
+        st = app.driver.stats.summary()
+        assert st["lateness_p99_s"] < 0.020, st
+        assert abs(st["drift_s"]) < 0.010, st
+        assert 0.9 < app.driver.realtime_factor() < 1.1
+        assert app.frames.rate() >= 30
+        # views: maximum over AR, then the cross-section (AR x SE axes)
+        for mode in ("max", "section", "layer"):
+            app.var_view.set(mode)
+            app._view_changed()
+            app.pump(0.15)
+            assert app.map_view.x_axis.index == (0 if mode == "section" else 1)
+        _shot(app, "sim_running")
+
+        # Escape in the operator window: protective stop, robot compliant, data saved
+        _key(app.root, "<Escape>")
+        assert loop.stopped and loop.world.mode == "compliant"
+        kinds = [e["kind"] for e in loop.events]
+        assert kinds.count("protective_stop") == 1
+        assert app.state == "ended" and app.saved_path is not None
+        app.pump(0.5)            # the physics goes on (compliant), nothing is logged any more
+        n = loop.k
+        app.pump(0.3)
+        assert loop.k == n
+        _shot(app, "sim_stopped")
+        saved = app.saved_path
+        s, kinds = _events(saved)
+        assert "protective_stop" in kinds
+        assert s.n_samples > 100 and float(np.nanmax(s.intensity)) > 0.3
+        assert np.array_equal(s.map, loop.map.values)
+
+        _key(app.root, "<Control-q>")
+        assert app.closed and app.exit_status == 0
+        assert sorted((tmp_path / "runs").glob("*.npz")) == [saved]
+        assert not list((tmp_path / "runs").glob("*.journal"))     # replaced by the file
+    finally:
+        if not app.closed:
+            app._destroy()
+
+
+def test_slider_start_button_pause_and_participant_escape(xdisplay, tmp_path, short_task):
+    app = _app(tmp_path, "--task", short_task, "--input", "slider", "--audio", "none",
+               "--participant", "P7")
+    try:
+        assert app.state == "idle"
+        _press_button(app, app.btn_start)            # Start, clicked
+        assert app.pump(10, until=lambda: app.state == "running"), app.last_error
+        loop = app.loop
+        assert loop.source.name == "slider"
+        slider = app.participant.slider
+        app.pump(0.3)
+        assert slider.winfo_ismapped()
+        x = slider.winfo_width() // 2
+        slider.event_generate("<ButtonPress-1>", x=x, y=int(slider.y_of(0.5)))
+        slider.event_generate("<B1-Motion>", x=x, y=int(slider.y_of(0.7)))
+        t_in = time.perf_counter()
+        assert app.pump(1.0, until=lambda: app.participant.bar.drawn_value is not None
+                        and abs(app.participant.bar.drawn_value - 0.7) < 0.02)
+        latency = app.participant.bar.drawn_at - t_in
+        assert latency < 0.05, f"input reached the screen after {1000 * latency:.0f} ms"
+        assert abs(loop.last["intensity"] - 0.7) < 0.02
+        assert abs(app.op_bar.drawn_value - 0.7) < 0.02
+        app.pump(0.5)
+        _shot(app, "slider_pressed")
+        slider.event_generate("<ButtonRelease-1>", x=x, y=int(slider.y_of(0.7)))
+        assert app.pump(0.5, until=lambda: loop.last["intensity"] == 0.0)    # spring return
+
+        # Pause holds the arm and stops the session clock; Resume goes on
+        _press_button(app, app.btn_pause)
+        assert app.state == "paused" and loop.paused and loop.world.mode == "hold"
+        k = loop.k
+        app.pump(0.5)
+        assert loop.k == k
+        _press_button(app, app.btn_pause)
+        assert app.state == "running" and not loop.paused
+        assert app.pump(1.0, until=lambda: loop.k > k + 20)
+
+        # Escape in the PARTICIPANT window is the protective stop too
+        _key(app.participant, "<Escape>")
+        assert loop.stopped and loop.world.mode == "compliant"
+        saved = app.saved_path
+        assert saved is not None and saved.name.startswith("sub-P7_task-near_run-")
+        _key(app.participant, "<Control-q>")
+        assert app.closed and app.exit_status == 0
+        s, kinds = _events(saved)
+        assert kinds.count("protective_stop") == 1 and "pause" in kinds and "resume" in kinds
+        assert 0.65 < float(np.nanmax(s.intensity)) < 0.75
+        assert s.metadata["input"] == "slider"
+    finally:
+        if not app.closed:
+            app._destroy()
+
+
+def test_ctrl_q_mid_trial_saves_the_running_trial(xdisplay, tmp_path, short_task):
+    app = _app(tmp_path, "--task", short_task, "--input", "sim", "--autostart", "--audio", "none")
+    try:
+        assert app.pump(10, until=lambda: app.state == "running"), app.last_error
+        app.pump(1.0)
+        loop = app.loop
+        _key(app.root, "<Control-q>")                  # quit while running: saved, not lost
+        assert app.closed and app.exit_status == 0
+        files = sorted((tmp_path / "runs").glob("*.npz"))
+        assert len(files) == 1
+        s, kinds = _events(files[0])
+        assert "protective_stop" not in kinds and "trial_ended" in kinds or loop.ended
+        assert s.n_samples == loop.k
+    finally:
+        if not app.closed:
+            app._destroy()
+
+
+def _gui_process(tmp_path, *argv, cli=False):
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    if cli:
+        cmd = [sys.executable, str(ROOT / "run_app.py"), "gui", *argv]
+    else:
+        cmd = [sys.executable, "-c", "import gui, sys; sys.exit(gui.main())", *argv]
+    return subprocess.Popen(cmd, cwd=str(tmp_path), env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+
+
+def _xdotool(*args, timeout=20):
+    return subprocess.run(["xdotool", *args], capture_output=True, text=True, timeout=timeout)
+
+
+def _window(name, proc, timeout=20.0):
+    end = time.time() + timeout
+    while time.time() < end and proc.poll() is None:
+        out = _xdotool("search", "--name", name).stdout.split()
+        if out:
+            return out[0]
+        time.sleep(0.2)
+    return None
+
+
+def test_keyboard_real_x_keys_into_the_window(xdisplay, tmp_path, short_task):
+    """xdotool sends real X key events: hold 7 (70 %), then Escape, then Ctrl+Q."""
+    if shutil.which("xdotool") is None:
+        pytest.skip("xdotool is not installed")
+    out = tmp_path / "runs"
+    proc = _gui_process(tmp_path, "--task", short_task, "--input", "keyboard", "--autostart",
+                        "--audio", "none", "--out", str(out))
+    try:
+        wid = _window("bullet_therapy - operator", proc)
+        pid_ = _window("bullet_therapy - participant", proc)
+        assert wid and pid_, proc.stderr.read() if proc.poll() is not None else "no window"
+        time.sleep(3.0)                                 # the trial starts (settling the robot)
+        _xdotool("windowfocus", wid)
+        _xdotool("keydown", "--window", wid, "7")
+        time.sleep(1.0)
+        if shutil.which("import"):
+            _xdotool("windowraise", pid_)
+            time.sleep(0.3)
+            subprocess.run(["import", "-window", pid_, str(SHOTS / "keyboard_participant.png")],
+                           capture_output=True, timeout=20)
+            _xdotool("windowraise", wid)
+            time.sleep(0.3)
+            subprocess.run(["import", "-window", wid, str(SHOTS / "keyboard_operator.png")],
+                           capture_output=True, timeout=20)
+        _xdotool("keyup", "--window", wid, "7")
+        time.sleep(0.3)
+        _xdotool("key", "--window", wid, "Escape")
+        time.sleep(0.5)
+        _xdotool("key", "--window", wid, "ctrl+q")
+        rc = proc.wait(30)
+        stdout, stderr = proc.communicate()
+        assert rc == 0, stderr
+        files = sorted(out.glob("*.npz"))
+        assert len(files) == 1 and str(files[0]) in stdout
+        s, kinds = _events(files[0])
+        assert "protective_stop" in kinds
+        assert s.metadata["input"] == "keyboard"
+        assert 0.65 < float(np.nanmax(s.intensity)) < 0.75
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(5)
+
+
+def test_cli_gui_autostart_starts_a_demo_trial(xdisplay, tmp_path):
+    """`bullet-therapy gui --task A --input sim --autostart --out DIR` starts at once."""
+    if shutil.which("xdotool") is None:
+        pytest.skip("xdotool is not installed")
+    out = tmp_path / "runs"
+    proc = _gui_process(tmp_path, "--task", "A", "--input", "sim", "--autostart", "--audio", "none",
+                        "--out", str(out), cli=True)
+    try:
+        wid = _window("bullet_therapy - operator", proc, timeout=15)
+        if wid is None:
+            stdout, stderr = proc.communicate(timeout=120)
+            raise AssertionError(f"no window: {stderr}")
+        time.sleep(4.0)
+        _xdotool("key", "--window", wid, "ctrl+q")
+        rc = proc.wait(30)
+        stdout, stderr = proc.communicate()
+        assert rc == 0, stderr
+        files = sorted(out.glob("sub-01_task-A_run-*.npz"))
+        assert len(files) == 1
+        s, _ = _events(files[0])
+        assert s.n_samples > 100
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(5)
+
+
+@pytest.mark.parametrize("what", ["task", "port"])
+def test_bad_input_with_autostart_exits_2_without_a_dialog(xdisplay, tmp_path, what):
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"name": "x"}')
+    argv = (["--task", str(bad)] if what == "task" else ["--input", "serial:/dev/no-such-board"])
+    proc = _gui_process(tmp_path, *argv, "--autostart", "--out", str(tmp_path / "runs"))
+    rc = proc.wait(60)
+    _, stderr = proc.communicate()
+    assert rc == 2, stderr
+    assert ("bad.json" if what == "task" else "no-such-board") in stderr
+    assert "Traceback" not in stderr
+
+
+def test_map_image_is_the_map_view():
+    """Without a display: the image pipeline (LUT, interpolation) is exact at the grid nodes."""
+    from bullet_therapy.discomfort_map import DiscomfortMap
+    from gui.map_view import LUT, GridImage, View
+
+    m = DiscomfortMap()
+    m.update([0.0, 40.0, 88.0], 1.0)
+    values, pe, se = View("layer", 0.0).slice(m)
+    g = GridImage(pe, se, (-20, 160), (0, 144), 180, 144)    # one pixel a degree
+    rgb = g.rgb(values)
+    # the pixel whose centre is nearest (PE 40, SE 88) is the cloud's peak colour
+    assert tuple(rgb[144 - 88 - 1, 40 + 20]) in {tuple(LUT[v]) for v in range(240, 256)}
+    assert tuple(rgb[0, 0]) == tuple(LUT[0])
