@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 import sys
+from pathlib import Path
 import time
 import traceback
 import tkinter as tk
@@ -124,8 +125,36 @@ class OperatorApp:
             w.protocol("WM_DELETE_WINDOW", self.quit)
         self._refresh_controls()
         self._tick_id = self.root.after(TICK_MS, self._tick)
+        self.root.after(10, self._offer_recovery)
         if self.autostart:
             self.root.after(50, self.start_trial)
+
+    def _offer_recovery(self):
+        """Trials cut short (a crash, a kill) leave journals: offer to assemble them."""
+        from bullet_therapy.journal import SUFFIX, recover
+
+        out = Path(self.args.out)
+        journals = sorted(out.glob(f"*{SUFFIX}")) + sorted(out.glob(f"sub-*/*{SUFFIX}")) if out.is_dir() else []
+        if not journals:
+            return
+        names = ", ".join(j.name for j in journals[:3]) + (" ..." if len(journals) > 3 else "")
+        if self.autostart:     # no dialogs: say what to do, change nothing
+            print(f"bullet-therapy: {len(journals)} trial(s) cut short in {out} ({names}): "
+                  f"bullet-therapy recover {out} assembles them", file=sys.stderr)
+            return
+        if not messagebox.askyesno(
+                "Unfinished trials", f"{len(journals)} trial(s) in {out} were cut short (a crash "
+                f"or a kill) and not saved:\n{names}\n\nAssemble them into session files now?",
+                parent=self.root):
+            return
+        done = []
+        for j in journals:
+            try:
+                done.append(recover(j).name)
+            except Exception as e:   # noqa: BLE001 - one bad journal must not stop the others
+                self._report(f"{j.name}: {e}")
+        if done:
+            self._set_status(f"recovered: {', '.join(done)}")
 
     # ------------------------------------------------------------------ building
     def _styles(self):

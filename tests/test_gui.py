@@ -398,3 +398,30 @@ def test_map_image_is_the_map_view():
     # the pixel whose centre is nearest (PE 40, SE 88) is the cloud's peak colour
     assert tuple(rgb[144 - 88 - 1, 40 + 20]) in {tuple(LUT[v]) for v in range(240, 256)}
     assert tuple(rgb[0, 0]) == tuple(LUT[0])
+
+
+def test_the_gui_offers_to_recover_trials_cut_short(xdisplay, tmp_path, short_task, monkeypatch):
+    """A journal left by a killed trial: the GUI asks on start and assembles it."""
+    from tkinter import messagebox
+
+    from bullet_therapy.app import build_trial, trial_options
+    from bullet_therapy.session_file import read_session
+
+    out = tmp_path / "runs"
+    loop = build_trial(trial_options(task=short_task, out=str(out), audio="none"))
+    loop.begin()
+    loop.advance(250)
+    loop.flush_journal()          # what a killed process leaves: a journal, no session file
+    loop.world.close()
+    journal = out / "sub-01_task-near_run-1.journal"
+    assert journal.exists()
+    asked = []
+    monkeypatch.setattr(messagebox, "askyesno", lambda *a, **k: asked.append(a) or True)
+    app = _app(tmp_path, "--task", short_task, "--input", "sim", "--audio", "none")
+    try:
+        app.pump(1.0, until=lambda: not journal.exists())
+    finally:
+        app.quit()
+    assert asked and "cut short" in asked[0][1]
+    s = read_session(out / "sub-01_task-near_run-1.npz")
+    assert s.metadata["recovered"] is True and s.n_samples == 251
