@@ -153,8 +153,11 @@ def build_parser():
                    help="delay to compensate: each trial's own response delay, or the participant's "
                         "from their familiarisation file. Default: response")
 
-    p = sub.add_parser("replay", help="play a recorded trial back in the GUI")
+    p = sub.add_parser("replay", help="play a recorded trial back in the GUI",
+                       description="Play a recorded trial back: the map growing, the trail, the input.")
     p.add_argument("file", metavar="FILE.npz")
+    p.add_argument("--speed", type=_positive_float, default=1.0, metavar="X",
+                   help="playback speed, 1 = real time (+ and - change it while playing). Default: 1")
 
     p = sub.add_parser("recover", help="assemble a trial cut short (crash, kill) into its .npz")
     p.add_argument("path", metavar="PATH")
@@ -166,12 +169,6 @@ def build_parser():
     p.add_argument("file", metavar="FILE.npz")
     p.add_argument("--csv", action="store_true", required=True, help="write <stem>.csv beside it")
     return top
-
-
-def _not_yet(name):
-    def run(args):
-        raise UsageError(f"bullet-therapy {name}: not yet built in this version")
-    return run
 
 
 def _cmd_gui(args):
@@ -199,6 +196,20 @@ def _cmd_export(args):
     return run_export(args)
 
 
+def _cmd_replay(args):
+    import os
+
+    from .session_file import read_session
+
+    read_session(args.file)               # a bad file is one line, before any window opens
+    if not os.environ.get("DISPLAY") and sys.platform.startswith("linux"):
+        raise UsageError("bullet-therapy replay: needs a display (DISPLAY is not set); "
+                         "`bullet-therapy analyze` makes figures without one")
+    import gui.replay_window
+
+    return gui.replay_window.run(args)
+
+
 def _cmd_recover(args):
     from .journal import run_recover_command
     return run_recover_command(args)
@@ -214,7 +225,7 @@ HANDLERS = {
     "trial": _cmd_trial,
     "study": _cmd_study,
     "analyze": _cmd_analyze,
-    "replay": _not_yet("replay"),
+    "replay": _cmd_replay,
     "recover": _cmd_recover,
     "calibrate": _cmd_calibrate,
     "export": _cmd_export,

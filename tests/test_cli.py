@@ -59,10 +59,11 @@ def test_bad_task_file_one_line_exit_2(tmp_path):
     assert not list(tmp_path.glob("*.npz"))
 
 
-@pytest.mark.parametrize("args", [["replay", "f.npz"]])
-def test_later_subcommands_say_not_yet_built(args):
-    r = run(*args)
-    assert r.returncode == 2 and "not yet built" in r.stderr and "Traceback" not in r.stderr
+def test_replay_refuses_a_bad_file_and_needs_a_display(tmp_path):
+    bad = tmp_path / "x.npz"
+    bad.write_bytes(b"junk")
+    r = run("replay", str(bad))
+    assert r.returncode == 2 and "x.npz" in r.stderr and len(r.stderr.strip().splitlines()) == 1
 
 
 def test_calibrate_without_a_board_is_one_line_exit_2():

@@ -425,3 +425,30 @@ def test_the_gui_offers_to_recover_trials_cut_short(xdisplay, tmp_path, short_ta
     assert asked and "cut short" in asked[0][1]
     s = read_session(out / "sub-01_task-near_run-1.npz")
     assert s.metadata["recovered"] is True and s.n_samples == 251
+
+
+def test_replay_grows_the_map_back_to_the_files_map(xdisplay, tmp_path, short_task):
+    """`replay` plays a trial back: mid-way the map is part-drawn, at the end it is the file's."""
+    import numpy as np
+
+    from bullet_therapy.app import run_trial, trial_options
+    from bullet_therapy.session_file import read_session
+    from gui.replay_window import ReplayWindow
+
+    out = tmp_path / "runs"
+    assert run_trial(trial_options(task=short_task, out=str(out), audio="none")) == 0
+    path = out / "sub-01_task-near_run-1.npz"
+    s = read_session(path)
+    w = ReplayWindow(path, speed=10.0)
+    end = time.perf_counter() + 30
+    half = None
+    while not w.closed and time.perf_counter() < end and not w.replay.done:
+        w.root.update()
+        if half is None and w.replay.k > len(s.t) // 2:
+            half = w.replay.map.values.copy()
+        time.sleep(0.005)
+    assert w.replay.done
+    w.root.update()
+    np.testing.assert_allclose(w.replay.map.values, s.map, atol=1e-12)
+    assert half is not None and half.max() < s.map.max() + 1e-12 and np.any(half < s.map - 1e-6)
+    w.quit()
