@@ -113,6 +113,9 @@ class TrialLoop:
         self.last = {}
         self._last_input = 0.0
         self._substeps = PHYSICS_DT * np.arange(1, self.n_sub + 1)
+        # The reference and its rate on the 1 ms grid over the path (after it, the loop asks
+        # the task): the 100 Hz loop then slices instead of evaluating the profile.
+        self._table = task.reference(PHYSICS_DT * np.arange(int(task.path_duration_s / PHYSICS_DT) + 2))
         self._rom_lo = np.array([lo for lo, _ in task.rom_deg])
         self._rom_hi = np.array([hi for _, hi in task.rom_deg])
         self.stopped = False
@@ -211,9 +214,15 @@ class TrialLoop:
         while ran < n_samples and not self.done and not self.paused:
             rate = self.rate
             taus = np.maximum(self.tau + rate * self._substeps, 0.0)
-            refs, rates = task.reference(taus)
-            if rate != 1.0:
-                rates = rates * rate
+            i = int(round(self.tau / PHYSICS_DT))
+            if rate == 1.0 and abs(self.tau - i * PHYSICS_DT) < 1e-9 and i + self.n_sub < len(self._table[0]):
+                # On the 1 ms grid at full speed: the reference precomputed for the path.
+                refs = self._table[0][i + 1:i + 1 + self.n_sub].copy()
+                rates = self._table[1][i + 1:i + 1 + self.n_sub]
+            else:
+                refs, rates = task.reference(taus)
+                if rate != 1.0:
+                    rates = rates * rate
             # The path was checked against the limits when the task was loaded; clamping
             # here makes "never past the limits" hold on every cycle, whatever moved tau.
             np.clip(refs, self._rom_lo, self._rom_hi, out=refs)

@@ -504,6 +504,7 @@ class TherapyWorld:
 
     def _init_state(self, alpha, q):
         self._push = None
+        self._qd_last = [0.0] * 7
         self._t = 0.0
         self._k = 0
         self._q_r = np.array(q, float)
@@ -844,6 +845,7 @@ class TherapyWorld:
         # --- robot: read encoders (and the flange state), impedance law, send torques
         st = p.getJointStates(self.robot, self._rj, physicsClientId=c)
         qd_l = [s_[1] for s_ in st]
+        self._qd_last = qd_l
         if taylor:
             zf = [s_[0] for s_ in st]
             zf += qd_l
@@ -930,14 +932,14 @@ class TherapyWorld:
         """``(flange speed m/s, force on the brace N, state finite)`` for the limit monitor:
         the brace constraint's force and the flange's linear speed, and whether the robot's
         and the person's joint states are all finite (a runaway simulation is not)."""
-        c = self.cid
-        ls = p.getLinkState(self.robot, iiwa.FLANGE_LINK, computeLinkVelocity=1, physicsClientId=c)
-        speed = math.sqrt(sum(v * v for v in ls[6]))
-        f = p.getConstraintState(self.constraint, physicsClientId=c)
+        # The flange's linear velocity is J_v qd with the Jacobian of the last slow update
+        # (at most 40 ms old): the speed limit needs no extra simulator query.
+        qd = self._qd_last
+        v = self._J[:3] @ qd
+        speed = math.sqrt(float(v @ v))
+        f = p.getConstraintState(self.constraint, physicsClientId=self.cid)
         force = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
-        q, qd = self._robot_state()
-        finite = bool(np.all(np.isfinite(q)) and np.all(np.isfinite(qd))
-                      and math.isfinite(speed) and math.isfinite(force))
+        finite = math.isfinite(speed) and math.isfinite(force) and bool(np.all(np.isfinite(self._tau)))
         return speed, force, finite
 
     def push(self, force_n=None):
