@@ -223,25 +223,11 @@ def test_docstring_examples():
 # --------------------------------------------------------------------------- a real Tk window
 
 @pytest.fixture
-def xvfb():
-    """A private X server (never the user's desktop: keys are sent to it)."""
-    missing = [b for b in ("Xvfb", "xdotool") if shutil.which(b) is None]
-    if missing:
-        pytest.skip(f"no {' or '.join(missing)} here (apt-get install xvfb xdotool)")
-    try:
-        import tkinter  # noqa: F401
-    except ImportError as e:
-        pytest.skip(f"no tkinter ({e})")
-    proc = subprocess.Popen(["Xvfb", "-displayfd", "1", "-nolisten", "tcp", "-screen", "0", "320x240x24"],
-                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
-    try:
-        line = proc.stdout.readline().strip()
-        if not line:
-            pytest.skip("Xvfb did not start")
-        yield ":" + line.decode()
-    finally:
-        proc.terminate()
-        proc.wait(timeout=10)
+def xvfb(xdisplay):
+    """The session's private X server (never the user's desktop: keys are sent to it)."""
+    if shutil.which("xdotool") is None:
+        pytest.skip("no xdotool here (apt-get install xdotool)")
+    return xdisplay
 
 
 def test_tk_window_with_x_autorepeat(xvfb):
