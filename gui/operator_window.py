@@ -12,7 +12,9 @@ Layout, top to bottom, left to right:
   large red STOP (also Escape, in either window) that calls ``loop.protective_stop("operator")``;
 - the set-up column: participant, side, task (A, B, C, free, fam, or a task file), run, input
   (sim, keyboard, slider, a serial board with its port and Calibrate), audio and volume, the
-  output folder, the visual beep cue, the 3-D view;
+  output folder, the visual beep cue, the 3-D view; and the study protocol (paper Sec. III-D,
+  `gui.protocol`): familiarisation, then A, B, C K times each, with a BREAK between trials that
+  waits for the operator's Start, files named as the headless study names them, resumable;
 - the maps: the map being drawn (with the trail of estimated states, paper Fig. 4) and the task's
   reference map (operator only), both with the reference path and numbered phases (Fig. 6),
   and the view: the PE x SE layer at a chosen AR, the maximum over AR, or the AR x SE
@@ -41,6 +43,7 @@ from bullet_therapy.errors import BadInput
 
 from .map_view import MapView, Trail, View, ppm_bytes
 from .participant_window import ParticipantWindow
+from .protocol import DEFAULT_REPETITIONS, DEFAULT_TASKS, Protocol, set_aside
 from .runner import RateMeter, RealtimeDriver
 from .widgets import InfoPanel, InputBar, Lamp, StripChart, fmt_deg
 
@@ -60,7 +63,8 @@ CAMERA_SIZE = (320, 240)
 LOOKAHEAD_S = 0.004
 
 STATE_COLOURS = {"idle": "#495057", "preparing": "#1971c2", "running": "#2b8a3e",
-                 "paused": "#e67700", "ended": "#495057", "stopped": "#c92a2a"}
+                 "paused": "#e67700", "ended": "#495057", "stopped": "#c92a2a",
+                 "break": "#6741d9", "complete": "#2b8a3e"}
 
 
 def _input_kind(spec):
@@ -108,6 +112,14 @@ class OperatorApp:
         self._tick_id = None
         self._camera_photo = None
         self._error_reported = False
+        # the study protocol (gui.protocol): None when no protocol is going on
+        self.protocol = None
+        self.protocol_phase = None      # "trial" (a step runs), "break" (waits for Start), None
+        self.protocol_outcome = None    # after one: "complete" or "stopped: <why>"
+        self.protocol_breaks = []       # (steps done, next step) of every break shown
+        self._protocol_step = None      # the step the current trial is
+        self._protocol_after = None
+        self._break_text = None         # (title, subtitle) shown in the header during a break
 
         self._styles()
         self._build()
@@ -171,6 +183,11 @@ class OperatorApp:
         st.configure("Head.TLabel", font=("DejaVu Sans", 14, "bold"))
         st.configure("Sub.TLabel", font=("DejaVu Sans", 10), foreground="#495057")
         st.configure("Big.TButton", font=("DejaVu Sans", 11, "bold"), padding=(10, 6))
+        # Start during a protocol's break: the one thing to press next
+        st.configure("Next.TButton", font=("DejaVu Sans", 11, "bold"), padding=(10, 6),
+                     background="#6741d9", foreground="#ffffff")
+        st.map("Next.TButton", background=[("active", "#5f3dc4"), ("disabled", "#dee2e6")],
+               foreground=[("disabled", "#868e96")])
         st.configure("Section.TLabelframe.Label", font=("DejaVu Sans", 10, "bold"))
 
     def _build(self):
@@ -297,7 +314,27 @@ class OperatorApp:
                                   command=lambda: self.start_trial(task="fam"))
         self.btn_fam.grid(row=row, column=0, columnspan=3, sticky="we", pady=(10, 2))
         row += 1
-        ttk.Separator(setup).grid(row=row, column=0, columnspan=3, sticky="we", pady=8)
+        prot = ttk.LabelFrame(setup, text="Study protocol (participant above)", padding=(6, 2),
+                              style="Section.TLabelframe")
+        prot.grid(row=row, column=0, columnspan=3, sticky="we", pady=(6, 0))
+        self.var_repetitions = tk.StringVar(r, str(DEFAULT_REPETITIONS))
+        ttk.Label(prot, text="Repetitions").grid(row=0, column=0, sticky="w")
+        self.w_repetitions = ttk.Spinbox(prot, textvariable=self.var_repetitions, from_=1, to=50,
+                                         increment=1, width=5)
+        self.w_repetitions.grid(row=0, column=1, sticky="w", padx=(6, 0))
+        self.protocol_plan = ttk.Label(prot, text="fam, then A, B, C", style="Sub.TLabel")
+        self.protocol_plan.grid(row=0, column=2, sticky="w", padx=(6, 0))
+        self.btn_protocol = ttk.Button(prot, text="Start protocol", command=self.start_protocol)
+        self.btn_protocol.grid(row=1, column=0, columnspan=2, sticky="we", pady=(3, 0))
+        self.btn_protocol_stop = ttk.Button(prot, text="Stop protocol", command=self.stop_protocol)
+        self.btn_protocol_stop.grid(row=1, column=2, sticky="we", padx=(4, 0), pady=(3, 0))
+        self.protocol_label = ttk.Label(prot, text="Not started: one familiarisation, then each task "
+                                                   "K times; a break after each trial.",
+                                        wraplength=225, style="Sub.TLabel", justify="left")
+        self.protocol_label.grid(row=2, column=0, columnspan=3, sticky="we", pady=(3, 2))
+        prot.columnconfigure(2, weight=1)
+        row += 1
+        ttk.Separator(setup).grid(row=row, column=0, columnspan=3, sticky="we", pady=6)
         row += 1
         help_text = ("Esc: protective STOP (robot compliant)\n"
                      "Ctrl+Q: save and quit\n"
@@ -307,7 +344,7 @@ class OperatorApp:
         row += 1
         ttk.Label(setup, text="Events", style="Sub.TLabel").grid(row=row, column=0, sticky="w", pady=(8, 0))
         row += 1
-        self.events_list = tk.Listbox(setup, height=9, width=30, font=("DejaVu Sans Mono", 8),
+        self.events_list = tk.Listbox(setup, height=4, width=30, font=("DejaVu Sans Mono", 8),
                                       activestyle="none")
         self.events_list.grid(row=row, column=0, columnspan=3, sticky="nsew")
         setup.rowconfigure(row, weight=1)
@@ -562,29 +599,43 @@ class OperatorApp:
     def _refresh_controls(self):
         trial = self.state in ("running", "paused", "preparing")
         setup_state = "disabled" if trial else "normal"
-        for w in (self.w_participant, self.w_run, self.w_out, self.w_port):
-            w.configure(state=setup_state)
-        for w in (self.w_side, self.w_task, self.w_input, self.w_audio):
+        # a protocol fixes who, what, which run and where, from its start to its end
+        protocol = self.protocol is not None
+        fixed = "disabled" if trial or protocol else "normal"
+        for w in (self.w_participant, self.w_run, self.w_out, self.w_repetitions):
+            w.configure(state=fixed)
+        for w in (self.w_side, self.w_task):
+            w.configure(state="disabled" if trial or protocol else "readonly")
+        for w in (self.w_input, self.w_audio):
             w.configure(state="disabled" if trial else "readonly")
-        for w in (self.w_task_file, self.w_out_browse, self.w_camera, self.btn_fam):
-            w.configure(state=setup_state)
+        for w in (self.w_task_file, self.w_out_browse, self.btn_fam, self.btn_protocol):
+            w.configure(state=fixed)
+        self.w_camera.configure(state=setup_state)
+        self.btn_protocol_stop.configure(state="normal" if protocol else "disabled")
         serial = self.var_input.get() == "serial"
         self.w_port.configure(state="normal" if serial and not trial else "disabled")
         for w in (self.w_port_refresh, self.w_calibrate):
             w.configure(state="normal" if serial and not trial else "disabled")
-        self.btn_start.configure(state="disabled" if trial else "normal")
+        asking = self.protocol_phase == "question"     # the dialog after a protective stop
+        self.btn_start.configure(state="disabled" if trial or asking else "normal",
+                                 style="Next.TButton" if self.protocol_phase == "break" and not trial
+                                 else "Big.TButton")
         self.btn_pause.configure(state="normal" if self.state in ("running", "paused") else "disabled",
                                  text="Resume" if self.state == "paused" else "Pause")
         self.btn_end.configure(state="normal" if self.state in ("running", "paused") else "disabled")
         unsaved = self.loop is not None and self.saved_path is None and self.state == "ended"
         self.btn_save.configure(state="normal" if unsaved else "disabled")
         label = {"idle": "READY", "preparing": "PREPARING", "running": "RUNNING", "paused": "PAUSED",
-                 "ended": "ENDED", "stopped": "STOPPED"}
+                 "ended": "ENDED", "stopped": "STOPPED", "break": "BREAK", "complete": "COMPLETE"}
         shown = "stopped" if (self.loop is not None and self.loop.stopped) else self.state
+        if not trial and self.protocol_phase == "break":
+            shown = "break"
+        elif not trial and self.protocol_outcome == "complete" and self._break_text is not None:
+            shown = "complete"
         self.state_badge.configure(text=label[shown], bg=STATE_COLOURS[shown])
 
     # ------------------------------------------------------------------ the trial
-    def _trial_args(self, task=None):
+    def _trial_args(self, task=None, overrides=None):
         from bullet_therapy.app import trial_options
 
         base = trial_options()
@@ -614,6 +665,7 @@ class OperatorApp:
         opts["out"] = self.var_out.get().strip() or "runs"
         # headless=False: the GUI's operator decides about a long discomfort hold (no timeout)
         opts["headless"] = False
+        opts.update(overrides or {})
         return trial_options(**opts)
 
     def _make_source(self, args):
@@ -631,15 +683,31 @@ class OperatorApp:
 
     def start_trial(self, task=None):
         """Build the trial from the set-up column (or the command line), settle the robot at
-        the start pose and start the real-time loop."""
+        the start pose and start the real-time loop. During a protocol: its next step."""
         if self.closed or self.state in ("running", "paused", "preparing"):
             return False
+        if self.protocol is not None:
+            if self.protocol_phase == "question":
+                return False
+            if task is not None:
+                self._set_status("a study protocol is going on: Start runs its next step "
+                                 "(Stop protocol first for another trial)")
+                return False
+            return self._start_step()
+        return self._begin_trial(task)
+
+    def _begin_trial(self, task=None, overrides=None, extra=None):
+        """`start_trial`'s work; ``overrides``: trial options over the set-up's (a protocol
+        step's participant, run, folder, seed); ``extra``: metadata for the session file."""
         if self.loop is not None and self.saved_path is None:
             if not self.save():
                 return False
         self._teardown_trial()
         if task is not None:
             self.var_task.set(task)
+        self._break_text = None
+        if self.protocol is None:
+            self.protocol_outcome = None
         self.state = "preparing"
         self._refresh_controls()
         self._set_status("preparing: checking the path and settling the robot at the start pose ...")
@@ -649,9 +717,11 @@ class OperatorApp:
 
         loop = source = None
         try:
-            args = self._trial_args(task)
+            args = self._trial_args(task, overrides)
             source = self._make_source(args)
             loop = build_trial(args, source)
+            if extra:
+                loop.config.extra = {**loop.config.extra, **extra}
             loop.begin()
         except (BadInput, ValueError, OSError) as e:
             if loop is not None:
@@ -691,8 +761,11 @@ class OperatorApp:
         self.state = "running"
         self._refresh_controls()
         t = loop.task
+        step = self._protocol_step
         self.head_title.configure(text=f"sub-{loop.config.participant}  task {t.label}  "
-                                       f"run {loop.config.run if loop.config.run else 'next'}  -  {t.name}")
+                                       f"run {loop.config.run if loop.config.run else 'next'}  -  {t.name}"
+                                       + (f"   (protocol step {step.index} of {len(self.protocol)})"
+                                          if step is not None and self.protocol is not None else ""))
         self._set_status(f"running: input {loop.source.name}, audio {loop.config.audio}; "
                          f"Esc = protective stop")
         if kind == "keyboard":
@@ -801,6 +874,8 @@ class OperatorApp:
             self.participant.set_message("Done. Thank you!", "The trial is over.")
             if self.saved_path:
                 self._set_status(f"{why}: saved {self.saved_path}")
+        if self._protocol_step is not None:
+            self._protocol_trial_over(loop)
         self._draw_frame(force=True)
         self._refresh_controls()
 
@@ -831,6 +906,241 @@ class OperatorApp:
         self._set_status(f"saved {path}")
         self._refresh_controls()
         return True
+
+    # ------------------------------------------------------------------ the study protocol
+    def start_protocol(self, tasks=None, repetitions=None, participant=None):
+        """Start (or resume) the study protocol for the set-up's participant (paper Sec. III-D).
+
+        Familiarisation, then every task ``repetitions`` times (default: the Repetitions
+        box), in the order of ``tasks`` (names or task files; default fam, A, B, C; a
+        familiarisation task runs once): the steps and file names of the headless study,
+        under ``<Save to>/sub-<id>/``. Steps whose file exists and reads back are kept, so
+        re-opening it resumes at the first missing step. The first step to do starts now;
+        after each saved trial a break waits for Start. Input, side and audio are the
+        set-up's. Returns True if a step started.
+        """
+        if self.closed or self.state in ("running", "paused", "preparing"):
+            self._set_status("a trial is running: end it before starting the protocol")
+            return False
+        if self.protocol is not None:
+            self._set_status("the protocol is going on already (Stop protocol leaves it)")
+            return False
+        if participant is not None:
+            self.var_participant.set(str(participant))
+        if repetitions is not None:
+            self.var_repetitions.set(str(repetitions))
+        try:
+            p = Protocol(self.var_participant.get(), self.var_out.get().strip() or "runs",
+                         tasks=tuple(tasks) if tasks is not None else DEFAULT_TASKS,
+                         repetitions=self.var_repetitions.get().strip(), seed=self.args.seed)
+        except BadInput as e:
+            self._report(f"cannot start the protocol: {e}")
+            return False
+        self.var_participant.set(p.participant)
+        done, total = p.progress()
+        self.protocol_breaks = []
+        if done == total:
+            self.protocol_outcome = "complete"
+            text = (f"sub-{p.participant}: the protocol is complete already (all {total} files in "
+                    f"{p.sub_dir} read back): nothing to run")
+            self.protocol_label.configure(text=text)
+            self._set_status(text)
+            return False
+        self.protocol = p
+        self.protocol_outcome = None
+        labels = list(dict.fromkeys(s.label for s in p.steps))
+        fam = [s.label for s in p.steps if s.familiarisation and s.index == 1]
+        rest = [x for x in labels if x not in fam]
+        self.protocol_plan.configure(text=(f"{fam[0]}, then " if fam else "") + ", ".join(rest))
+        note = (f"resumed: {done} of {total} steps done already, their files kept" if done
+                else f"{total} steps")
+        self._refresh_controls()
+        return self._start_step(note)
+
+    def _preselect(self, step):
+        """Show the step's task and run in the set-up column."""
+        if step.task in TASK_CHOICES:
+            self.var_task.set(step.task)
+        else:
+            self.task_file = step.task
+            self.var_task.set("file")
+        self.var_run.set(str(step.run))
+        self._task_selected()
+
+    def _start_step(self, note=""):
+        """Run the protocol's next step (the first one without a valid file)."""
+        p = self.protocol
+        step = p.next_step()
+        if step is None:
+            self._protocol_complete()
+            return False
+        try:
+            moved = p.prepare(step)
+        except OSError as e:
+            self._report(f"protocol: cannot free the name {step.path.name}: {e}")
+            self._protocol_break("the step could not start")
+            return False
+        self._preselect(step)
+        self._protocol_step = step
+        self.protocol_phase = "trial"
+        ok = self._begin_trial(overrides={"task": step.task, "participant": p.participant,
+                                          "run": step.run, "out": str(p.sub_dir),
+                                          "seed": step.seed, "duration": None},
+                               extra={"protocol": p.metadata(step)})
+        if not ok:
+            self._protocol_step = None
+            if not self.closed and self.protocol is not None:
+                self._protocol_break("the step could not start")
+            return False
+        done, total = p.progress()
+        notes = [n for n in [note, *moved] if n]
+        if self.loop.config.run != step.run:       # prepare() freed the name: not expected
+            notes.append(f"the trial took run {self.loop.config.run}, not {step.run}")
+        self.protocol_label.configure(text=f"sub-{p.participant}: step {step.index} of {total} "
+                                           f"running, {step.describe()} ({done} done)"
+                                           + (f". {'; '.join(notes)}." if notes else "."))
+        self._set_status(f"protocol step {step.index} of {total}: {step.describe()}"
+                         + (f" ({'; '.join(notes)})" if notes else "")
+                         + f"; input {self.loop.source.name}, audio {self.loop.config.audio}; "
+                           f"Esc = protective stop")
+        return True
+
+    def _protocol_trial_over(self, loop):
+        """A protocol step's trial is saved: a break before the next step, or after a
+        protective stop the question whether to repeat the step."""
+        step, self._protocol_step = self._protocol_step, None
+        p = self.protocol
+        if p is None:
+            return
+        saved = self.saved_path
+        if saved is None:            # the save failed (the operator was told): still to do
+            self._protocol_break("the trial is NOT SAVED yet: Start saves it first")
+            return
+        if loop.stopped:
+            if self.autostart:       # no dialogs: the protocol ends here, the file is kept
+                self._abandon_protocol(f"protective stop in step {step.index}, {step.describe()}; "
+                                       f"its file is kept: {saved.name}")
+                return
+            self.protocol_phase = "question"
+            self._protocol_after = self.root.after(20, lambda: self._ask_after_stop(step, saved))
+            return
+        self._protocol_break()
+
+    def _ask_after_stop(self, step, saved):
+        self._protocol_after = None
+        if self.closed or self.protocol is None:
+            return
+        total = len(self.protocol)
+        aside = f"{saved.name}.stopped"
+        answer = messagebox.askyesnocancel(
+            "Protective stop during the protocol",
+            f"Step {step.index} of {total}, {step.describe()}, ended with a protective stop. "
+            f"Its file is kept ({saved.name}).\n\n"
+            f"Yes: repeat this step (the stopped trial's file is kept as {aside}).\n"
+            "No: go on to the next step (the stopped trial counts as this step).\n"
+            "Cancel: stop the protocol (the files are kept; Start protocol resumes it).",
+            icon="warning", parent=self.root)
+        if self.closed or self.protocol is None:
+            return
+        self.protocol_phase = None
+        if answer is None:
+            self._abandon_protocol(f"after a protective stop in step {step.index}")
+            return
+        note = "the stopped trial counts as this step"
+        if answer:
+            try:
+                moved = set_aside(saved, "stopped")
+            except OSError as e:
+                self._report(f"protocol: cannot set {saved.name} aside to repeat the step: {e}")
+                moved = None
+            if moved is not None:
+                self.saved_paths = [moved if q == saved else q for q in self.saved_paths]
+                self.saved_path = moved
+                note = f"the stopped trial is kept as {moved.name}; the step runs again"
+        self._protocol_break(note)
+
+    def _protocol_break(self, note=""):
+        """Between two steps: say what comes next and wait for Start."""
+        p = self.protocol
+        step = p.next_step()
+        if step is None:
+            self._protocol_complete()
+            return
+        done, total = p.progress()
+        self.protocol_phase = "break"
+        self._preselect(step)
+        self.protocol_breaks.append((done, step))
+        title = f"Break. Next: {step.describe()}"
+        sub = f"Press Start when the participant is ready.   Steps done: {done} of {total}."
+        self._break_text = (title, sub)
+        self.head_title.configure(text=title)
+        self.head_sub.configure(text=sub)
+        saved = f"saved {self.saved_path.name}; " if self.saved_path is not None else ""
+        self._set_status(f"{saved}{note + '; ' if note else ''}Break. Next: {step.describe()} "
+                         f"\N{EM DASH} press Start when the participant is ready "
+                         f"({done} of {total} steps done)")
+        self.protocol_label.configure(text=f"sub-{p.participant}: {done} of {total} steps done. "
+                                           f"Next: {step.describe()}.")
+        self.participant.set_message("Break: time for a rest",
+                                     f"{done} of {total} done. We go on when you are ready.")
+        self._refresh_controls()
+
+    def _protocol_complete(self):
+        p = self.protocol
+        total = len(p)
+        self.protocol = None
+        self.protocol_phase = None
+        self.protocol_outcome = "complete"
+        title = f"Protocol complete: sub-{p.participant}, all {total} steps"
+        sub = f"files in {p.sub_dir};  bullet-therapy analyze {p.out_dir} reads them"
+        self._break_text = (title, sub)
+        self.head_title.configure(text=title)
+        self.head_sub.configure(text=sub)
+        saved = f"saved {self.saved_path.name}; " if self.saved_path is not None else ""
+        self._set_status(f"{saved}protocol complete: {total} of {total} steps, files in {p.sub_dir}")
+        self.protocol_label.configure(text=f"sub-{p.participant}: complete, {total} of {total} steps.")
+        self.participant.set_message("All done. Thank you!", "The session is over.")
+        self.var_run.set("auto")
+        self._refresh_controls()
+
+    def _abandon_protocol(self, why):
+        p = self.protocol
+        if p is None:
+            return
+        if self._protocol_after is not None:
+            try:
+                self.root.after_cancel(self._protocol_after)
+            except tk.TclError:
+                pass
+            self._protocol_after = None
+        done, total = p.progress()
+        self.protocol = None
+        self.protocol_phase = None
+        self._protocol_step = None
+        self.protocol_outcome = f"stopped: {why}"
+        title = f"Protocol stopped: sub-{p.participant}, {done} of {total} steps done"
+        sub = "The files are kept; Start protocol again resumes at the first missing step."
+        self._break_text = (title, sub)
+        self.head_title.configure(text=title)
+        self.head_sub.configure(text=sub)
+        self._set_status(f"protocol stopped ({why}): {done} of {total} steps done, files kept in "
+                         f"{p.sub_dir}; Start protocol resumes it")
+        self.protocol_label.configure(text=f"sub-{p.participant}: stopped, {done} of {total} steps "
+                                           "done (files kept).")
+        if self.loop is None or not self.loop.stopped:
+            self.participant.set_message("Thank you!", "The session is over for now.")
+        self.var_run.set("auto")
+        self._refresh_controls()
+
+    def stop_protocol(self):
+        """Leave the protocol; every file is kept (Start protocol again resumes it). A step
+        that is running is ended and saved first, as End trial would."""
+        if self.protocol is None:
+            return
+        if self.state in ("running", "paused"):
+            self._protocol_step = None      # saved by end_trial; no break follows
+            self.end_trial("operator (protocol stopped)")
+        self._abandon_protocol("by the operator")
 
     def _close_loop(self, loop):
         for close in (getattr(loop.source, "close", None), getattr(loop.world, "close", None)):
@@ -872,11 +1182,12 @@ class OperatorApp:
         if self.closed:
             return
         self.closed = True
-        if self._tick_id is not None:
-            try:
-                self.root.after_cancel(self._tick_id)
-            except tk.TclError:
-                pass
+        for after_id in (self._tick_id, self._protocol_after):
+            if after_id is not None:
+                try:
+                    self.root.after_cancel(after_id)
+                except tk.TclError:
+                    pass
         self._teardown_trial()
         try:
             self.root.destroy()
@@ -1032,6 +1343,9 @@ class OperatorApp:
                 except Exception:  # noqa: BLE001
                     pass
             self.driver = None       # no more physics from a broken tick
+        if self.protocol is not None:
+            self._protocol_step = None
+            self._abandon_protocol("an internal error")
         if not self._error_reported:
             self._error_reported = True
             self._set_status("INTERNAL ERROR (see the terminal): the robot was made compliant, "
@@ -1068,7 +1382,9 @@ class OperatorApp:
         phase = int(loop.task.phase(loop.tau)) if loop.task.n_phases else None
         for v in (self.map_view, self.ref_view):
             v.set_phase(phase)
-        self.participant.show(i, alpha_hat, alpha_ref, beeping, phase)
+        # between the steps of a protocol the participant is not asked for anything: an empty bar
+        self.participant.show(0.0 if self._break_text is not None else i, alpha_hat, alpha_ref,
+                              beeping, phase)
         self._bars_value = i
         self._participant_message(phase)
         self._head(t_now, phase)
@@ -1081,6 +1397,8 @@ class OperatorApp:
             self._events_shown += 1
 
     def _head(self, t_now, phase):
+        if self._break_text is not None:       # a protocol's break: the header says what is next
+            return
         loop = self.loop
         dur = loop.duration_s
         n = loop.task.n_phases

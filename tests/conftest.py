@@ -1,9 +1,9 @@
 """Shared test set-up: hypothesis settings, and one private X server for every Tk test."""
 
 import os
+import select
 import shutil
 import subprocess
-import time
 from pathlib import Path
 
 import pytest
@@ -32,16 +32,14 @@ def _die_with_parent():
         pass
 
 
-def _free_display():
-    for n in range(90, 400):
-        if not (Path(f"/tmp/.X{n}-lock").exists() or Path(f"/tmp/.X11-unix/X{n}").exists()):
-            return n
-    raise RuntimeError("no free X display number")
-
-
 @pytest.fixture(scope="session")
 def xdisplay():
-    """A private Xvfb for the whole session; DISPLAY points at it while the tests run."""
+    """A private Xvfb, DISPLAY pointing at it, until the end of the test session (not of one
+    module: Tk keeps its connection to the X server after a window is destroyed, and Xlib ends
+    the process when that server goes away while another module's windows are being pumped).
+
+    Xvfb picks a free display number itself (``-displayfd``) and says it once it accepts
+    connections: no race with another test run choosing the same number."""
     if shutil.which("Xvfb") is None:
         pytest.skip("Xvfb is not installed (apt-get install xvfb xdotool imagemagick): the GUI "
                     "tests need a real X server")
@@ -49,21 +47,20 @@ def xdisplay():
         import tkinter  # noqa: F401
     except ImportError:
         pytest.skip("this Python has no tkinter")
-    n = _free_display()
-    proc = subprocess.Popen(["Xvfb", f":{n}", "-screen", "0", "1600x1000x24", "-nolisten", "tcp"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            preexec_fn=_die_with_parent)
-    sock = Path(f"/tmp/.X11-unix/X{n}")
-    for _ in range(100):
-        if sock.exists() or proc.poll() is not None:
-            break
-        time.sleep(0.05)
-    if proc.poll() is not None or not sock.exists():
-        pytest.skip(f"Xvfb :{n} did not start")
+    proc = subprocess.Popen(["Xvfb", "-displayfd", "1", "-screen", "0", "1600x1000x24",
+                             "-nolisten", "tcp"], stdout=subprocess.PIPE,
+                            stderr=subprocess.DEVNULL, preexec_fn=_die_with_parent)
+    ready, _, _ = select.select([proc.stdout], [], [], 15.0)
+    line = proc.stdout.readline().decode("ascii", "replace").strip() if ready else ""
+    if not line.isdigit() or proc.poll() is not None:
+        proc.kill()
+        proc.wait(5)
+        pytest.skip(f"Xvfb did not start ({line or 'no display number'})")
+    display = f":{line}"
     old = os.environ.get("DISPLAY")
-    os.environ["DISPLAY"] = f":{n}"
+    os.environ["DISPLAY"] = display
     SHOTS.mkdir(exist_ok=True)
-    yield f":{n}"
+    yield display
     if old is None:
         os.environ.pop("DISPLAY", None)
     else:
@@ -73,5 +70,4 @@ def xdisplay():
         proc.wait(5)
     except subprocess.TimeoutExpired:
         proc.kill()
-
-
+    proc.stdout.close()
