@@ -19,9 +19,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from gui_helpers import press_button, shot
 
 ROOT = Path(__file__).resolve().parents[1]
-SHOTS = ROOT / "screenshots"
+from conftest import SHOTS  # noqa: E402
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
 
@@ -50,26 +51,8 @@ def _app(tmp_path, *argv):
     return OperatorApp(args, root=tk.Tk(className="bullet_therapy"))
 
 
-def _shot(app, name):
-    """Screenshots of both windows (each raised first) into screenshots/NAME_*.png."""
-    if shutil.which("import") is None:
-        return
-    for suffix, win in (("operator", app.root), ("participant", app.participant)):
-        win.lift()
-        app.pump(0.25)
-        wid = win.wm_frame()
-        subprocess.run(["import", "-window", wid, str(SHOTS / f"{name}_{suffix}.png")],
-                       check=False, timeout=20, capture_output=True)
 
 
-def _press_button(app, button):
-    """Click a ttk button with generated pointer events (Enter, press, release)."""
-    app.pump(0.05)
-    w, h = button.winfo_width(), button.winfo_height()
-    button.event_generate("<Enter>", x=w // 2, y=h // 2)
-    button.event_generate("<ButtonPress-1>", x=w // 2, y=h // 2)
-    button.event_generate("<ButtonRelease-1>", x=w // 2, y=h // 2)
-    app.pump(0.05)
 
 
 def _key(widget, sequence):
@@ -124,7 +107,7 @@ def test_autostart_sim_map_grows_then_escape_stops_and_ctrl_q_saves(xdisplay, tm
             app._view_changed()
             app.pump(0.15)
             assert app.map_view.x_axis.index == (0 if mode == "section" else 1)
-        _shot(app, "sim_running")
+        shot(app, "sim_running")
 
         # Escape in the operator window: protective stop, robot compliant, data saved
         _key(app.root, "<Escape>")
@@ -136,7 +119,7 @@ def test_autostart_sim_map_grows_then_escape_stops_and_ctrl_q_saves(xdisplay, tm
         n = loop.k
         app.pump(0.3)
         assert loop.k == n
-        _shot(app, "sim_stopped")
+        shot(app, "sim_stopped")
         saved = app.saved_path
         s, kinds = _events(saved)
         assert "protective_stop" in kinds
@@ -157,7 +140,7 @@ def test_slider_start_button_pause_and_participant_escape(xdisplay, tmp_path, sh
                "--participant", "P7")
     try:
         assert app.state == "idle"
-        _press_button(app, app.btn_start)            # Start, clicked
+        press_button(app, app.btn_start)            # Start, clicked
         assert app.pump(10, until=lambda: app.state == "running"), app.last_error
         loop = app.loop
         assert loop.source.name == "slider"
@@ -175,17 +158,17 @@ def test_slider_start_button_pause_and_participant_escape(xdisplay, tmp_path, sh
         assert abs(loop.last["intensity"] - 0.7) < 0.02
         assert abs(app.op_bar.drawn_value - 0.7) < 0.02
         app.pump(0.5)
-        _shot(app, "slider_pressed")
+        shot(app, "slider_pressed")
         slider.event_generate("<ButtonRelease-1>", x=x, y=int(slider.y_of(0.7)))
         assert app.pump(0.5, until=lambda: loop.last["intensity"] == 0.0)    # spring return
 
         # Pause holds the arm and stops the session clock; Resume goes on
-        _press_button(app, app.btn_pause)
+        press_button(app, app.btn_pause)
         assert app.state == "paused" and loop.paused and loop.world.mode == "hold"
         k = loop.k
         app.pump(0.5)
         assert loop.k == k
-        _press_button(app, app.btn_pause)
+        press_button(app, app.btn_pause)
         assert app.state == "running" and not loop.paused
         assert app.pump(1.0, until=lambda: loop.k > k + 20)
 

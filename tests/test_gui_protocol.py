@@ -15,9 +15,9 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from gui_helpers import press_button, shot
 
 ROOT = Path(__file__).resolve().parents[1]
-SHOTS = ROOT / "screenshots"
 
 pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
 
@@ -59,24 +59,8 @@ def _app(tmp_path, *argv):
     return OperatorApp(args, root=tk.Tk(className="bullet_therapy"))
 
 
-def _press_button(app, button):
-    """Click a ttk button with generated pointer events (Enter, press, release)."""
-    app.pump(0.05)
-    w, h = button.winfo_width(), button.winfo_height()
-    button.event_generate("<Enter>", x=w // 2, y=h // 2)
-    button.event_generate("<ButtonPress-1>", x=w // 2, y=h // 2)
-    button.event_generate("<ButtonRelease-1>", x=w // 2, y=h // 2)
-    app.pump(0.05)
 
 
-def _shot(app, name):
-    if shutil.which("import") is None:
-        return
-    for suffix, win in (("operator", app.root), ("participant", app.participant)):
-        win.lift()
-        app.pump(0.3)
-        subprocess.run(["import", "-window", win.wm_frame(), str(SHOTS / f"{name}_{suffix}.png")],
-                       check=False, timeout=20, capture_output=True)
 
 
 def _wait_for_break(app, timeout=20.0):
@@ -165,10 +149,10 @@ def test_whole_protocol_with_breaks_then_resume_after_reopening(xdisplay, tmp_pa
             _check_break(app, p.steps[k], k, 5)
             assert sorted(f.name for f in sub.glob("*.npz")) == sorted(expected[:k])
             if k == 2:
-                _shot(app, "protocol_break")
+                shot(app, "protocol_break")
             if k < 3:
                 if k == 1:
-                    _press_button(app, app.btn_start)    # Start, clicked
+                    press_button(app, app.btn_start)    # Start, clicked
                 else:
                     app.btn_start.invoke()
                 assert app.state == "running" and app.protocol_phase == "trial"
@@ -189,7 +173,7 @@ def test_whole_protocol_with_breaks_then_resume_after_reopening(xdisplay, tmp_pa
         app.pump(0.3)
         app.var_participant.set("P1")
         app.var_repetitions.set("2")
-        _press_button(app, app.btn_protocol)              # "Start protocol", clicked
+        press_button(app, app.btn_protocol)              # "Start protocol", clicked
         assert app.protocol is not None and app.state == "running", app.last_error
         assert app.loop.task.label == "down" and app.loop.config.run == 1
         assert "resumed: 3 of 5 steps done already, their files kept" in app.status.cget("text")
