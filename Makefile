@@ -25,8 +25,11 @@ run: setup
 test: setup
 	$(PY) -m pytest; rc=$$?; if [ $$rc -eq 5 ]; then rc=0; fi; exit $$rc
 
+# The quick benchmarks; bench/bench_gui.py (needs an X server), bench_study.py and
+# bench_memory.py take minutes and are run by hand (README, Measured figures).
 bench: setup
 	$(PY) bench/bench_map.py
+	$(PY) bench/bench_step.py --tasks --sensitivity
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache
