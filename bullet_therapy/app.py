@@ -105,7 +105,7 @@ def open_input(args):
 
 def save_trial(loop, out_dir):
     """Write the session file (and, with the ``wav`` sink, ``<stem>.wav`` beside it); returns
-    ``(path, arrays)``. With a journal the file takes the run the journal reserved and
+    ``(path, arrays, metadata)`` as written. With a journal the file takes the run the journal reserved and
     replaces the journal."""
     arrays, metadata = loop.result()
     cfg = loop.config
@@ -120,7 +120,7 @@ def save_trial(loop, out_dir):
         if loop.audio.name == "wav":
             loop.audio.save(path.with_suffix(".wav"), duration)   # sample 0 = session time 0
         loop.audio.close(duration)
-    return path, arrays
+    return path, arrays, metadata
 
 
 def run_trial(args):
@@ -151,7 +151,7 @@ def run_trial(args):
     finally:
         loop.world.close()
         loop.source.close()
-    path, arrays = save_trial(loop, args.out)
+    path, arrays, _ = save_trial(loop, args.out)
     sim_s = float(arrays["t"][-1]) if len(arrays["t"]) else 0.0
     ending = ""
     if loop.stopped:

@@ -278,10 +278,9 @@ def _run_one(spec, job):
             loop.advance(200)
     finally:
         loop.world.close()
-    written, arrays = save_trial(loop, sub_dir)     # never overwrites: a clash is an error
+    written, arrays, metadata = save_trial(loop, sub_dir)   # never overwrites: a clash is an error
     if Path(written).resolve() != path.resolve():
         raise RuntimeError(f"{spec.rel_path}: the trial was saved as {written}")
-    metadata = loop.result()[1]
     has_ref = bool(np.any(np.isfinite(arrays["reference_intensity"])))
     entry = {**spec.to_dict(), "file": spec.rel_path, "status": "done", "finished_at": _now(),
              "wall_s": round(time.perf_counter() - wall0, 3), "sha256": _sha256(path),

@@ -892,7 +892,7 @@ class OperatorApp:
         from bullet_therapy.app import save_trial
 
         try:
-            path, arrays = save_trial(loop, self.trial_args.out)
+            path, arrays, _ = save_trial(loop, self.trial_args.out)
         except Exception as e:  # noqa: BLE001 - the operator must know, and can retry
             self._report(f"could not save the trial: {e}", title="Save failed")
             self._refresh_controls()
