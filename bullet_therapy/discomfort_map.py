@@ -35,7 +35,7 @@ import numpy as np
 # The map's grid spans the anatomical ranges of [AR, PE, SE] (paper Sec. II-A).
 from .shoulder import RANGES_DEG
 
-__all__ = ["RANGES_DEG", "WIDTHS_DEG", "DiscomfortMap", "grid_axes"]
+__all__ = ["RANGES_DEG", "WIDTHS_DEG", "DiscomfortMap", "grid_axes", "interpolate_layer"]
 
 
 #: Default cloud widths [w_AR, w_PE, w_SE] in degrees (the paper's; see DiscomfortMap.update).
@@ -372,6 +372,31 @@ class DiscomfortMap:
             view = values[lo0 + a : lo0 + b, lo1:hi1, lo2:hi2]
             np.maximum(view, f.reshape(b - a, m1, m2), out=view)
 
+    def add_cloud(self, center_deg, intensity, sigma_deg):
+        """Draw one Gaussian cloud of peak `intensity` and standard deviations `sigma_deg`
+        ``[AR, PE, SE]`` (degrees) centred on `center_deg`, keeping the maximum (eq. 2).
+
+        What a task's reference cloud with its own widths is (DESIGN.md section 7); a press
+        is `update`, whose widths follow from the intensity. Evaluated on every cell (a
+        reference is drawn once per trial), so every cell is the exact formula.
+
+        >>> m = DiscomfortMap()
+        >>> m.add_cloud([2.0, 40.0, 88.0], 0.5, [15.0, 8.0, 10.0])
+        >>> a, p, s = [int(np.flatnonzero(x == v)[0]) for x, v in zip(m.axes, (2, 48, 88))]
+        >>> round(float(m.values[a, p, s]), 6)          # one sigma along PE: 0.5 exp(-1/2)
+        0.303265
+        """
+        i = float(intensity)
+        if not 0.0 <= i <= 1.0:
+            raise ValueError(f"intensity must be in [0, 1]; got {intensity!r}")
+        c = _three_floats(center_deg)
+        s = _three_floats(sigma_deg)
+        if not all(math.isfinite(v) for v in c) or not all(math.isfinite(v) and v > 0 for v in s):
+            raise ValueError(f"center_deg must be finite and sigma_deg positive; got {center_deg!r}, {sigma_deg!r}")
+        g = [np.exp(-0.5 * ((ax - cj) / sj) ** 2) for ax, cj, sj in zip(self._axes, c, s)]
+        f = i * g[0][:, None, None] * g[1][None, :, None] * g[2][None, None, :]
+        np.maximum(self._values, f, out=self._values)
+
     def reset(self):
         """Zero the map in place (references to `values` stay valid)."""
         self._values.fill(0.0)
@@ -473,6 +498,19 @@ class DiscomfortMap:
         """
         return self._values[self._nearest(0, ar_deg, "ar_deg")].copy()
 
+    def layer_at(self, ar_deg=0.0):
+        """The PE x SE layer at `ar_deg` interpolated linearly between the two nearest AR
+        layers (weights by distance): on the 4 deg grid, AR = 0 is half of AR = -2 and half
+        of AR = +2. What the layer reading of the map score compares (DESIGN.md section 5).
+
+        >>> m = DiscomfortMap()
+        >>> m.update([2.0, 40.0, 88.0], 1.0)
+        >>> a = [int(np.flatnonzero(m.axes[0] == v)[0]) for v in (-2, 2)]
+        >>> bool(np.allclose(m.layer_at(0.0), 0.5 * (m.values[a[0]] + m.values[a[1]])))
+        True
+        """
+        return interpolate_layer(self._values, self._axes[0], ar_deg)
+
     def max_over_ar(self):
         """The map's maximum over AR, all layers overlaid (paper Fig. 3a).
 
@@ -512,6 +550,19 @@ class DiscomfortMap:
         (37, 46)
         """
         return self._values[:, self._nearest(1, pe_deg, "pe_deg"), :].T.copy()
+
+
+def interpolate_layer(values, ar_axis, ar_deg=0.0):
+    """``values`` (n_ar, n_pe, n_se) at AR = `ar_deg`: linear between the two nearest AR
+    layers of the grid axis ``ar_axis`` (the nearest face outside it). Returns (n_pe, n_se)."""
+    ar = np.asarray(ar_axis, dtype=float)
+    v = np.asarray(values, dtype=float)
+    if len(ar) == 1:
+        return v[0].copy()
+    x = min(max(float(ar_deg), float(ar[0])), float(ar[-1]))
+    k = min(max(int(np.searchsorted(ar, x, side="right")) - 1, 0), len(ar) - 2)
+    w = (x - ar[k]) / (ar[k + 1] - ar[k])
+    return (1.0 - w) * v[k] + w * v[k + 1]
 
 
 def _three_floats(alpha_deg):

@@ -6,7 +6,8 @@ cruise speed, optional operator limits and the Gaussian clouds of the reference 
     {"name": "A", "description": "...", "start_deg": [0, 0, 90],
      "waypoints_deg": [[0, 0, 90], [0, 90, 90]],
      "speed_deg_s": 3.0,
-     "clouds": [{"center_deg": [0, 45, 90], "intensity": 0.9}],
+     "clouds": [{"center_deg": [0, 45, 90], "intensity": 0.9,
+                 "sigma_deg": [15, 6.25, 6.25]}],       # optional; default eq. 3's widths
      "rom_deg": {"min": [-90, -20, 0], "max": [90, 160, 144]}}
 
 The path runs from ``start_deg`` through the waypoints; each segment between two poses is a
@@ -19,6 +20,7 @@ Everything here is pure: `load_task` reads one JSON file, the rest is numpy.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import re
@@ -27,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .discomfort_map import DiscomfortMap
+from .discomfort_map import WIDTHS_DEG, DiscomfortMap
 from .errors import BadInput
 from .session_file import sanitize_label
 from .shoulder import COORDINATES, RANGES_DEG
@@ -38,10 +40,17 @@ RAMP_S = 1.0
 #: the robot's 0.25 m/s end-effector limit; therapy moves far slower (the paper's 3-5 deg/s).
 MAX_SPEED_DEG_S = 40.0
 
-BUILTIN_TASKS = ("A", "B", "C", "free", "fam")
+#: The paper's tasks A, B, C (graded references on the path), free mode, familiarisation, and
+#: the earlier plateau references of A-C kept as named extra tasks.
+BUILTIN_TASKS = ("A", "B", "C", "free", "fam", "Aplateau", "Bplateau", "Cplateau")
 
 _REQUIRED = ("name", "start_deg", "waypoints_deg", "speed_deg_s", "clouds")
 _OPTIONAL = ("description", "rom_deg", "familiarisation")
+_CLOUD_KEYS = ("center_deg", "intensity", "sigma_deg")
+#: Bounds on a reference cloud's own widths: below a tenth of a degree a cloud is a spike no
+#: grid shows; beyond 180 deg it is a constant over the whole range of motion.
+MIN_SIGMA_DEG = 0.1
+MAX_SIGMA_DEG = 180.0
 
 
 class TaskError(BadInput):
@@ -76,10 +85,19 @@ class Familiarisation:
 
 @dataclass(frozen=True)
 class Cloud:
-    """One Gaussian cloud of a reference map (paper eq. 3): centre [AR, PE, SE] and intensity."""
+    """One Gaussian cloud of a reference map: centre [AR, PE, SE], peak intensity and,
+    optionally, its own standard deviations ``sigma_deg`` [AR, PE, SE] (None: paper eq. 3's,
+    ``intensity * widths / 4``, the cloud a press of that intensity would draw)."""
 
     center_deg: tuple
     intensity: float
+    sigma_deg: tuple | None = None
+
+    def to_dict(self):
+        d = {"center_deg": list(self.center_deg), "intensity": self.intensity}
+        if self.sigma_deg is not None:
+            d["sigma_deg"] = list(self.sigma_deg)
+        return d
 
 
 class Task:
@@ -166,13 +184,21 @@ class Task:
         clouds = []
         for k, c in enumerate(clouds_raw):
             field = f"clouds[{k}]"
-            if not isinstance(c, dict) or set(c) != {"center_deg", "intensity"}:
-                fail(field, 'expected {"center_deg": [AR, PE, SE], "intensity": x}')
+            if not isinstance(c, dict) or not {"center_deg", "intensity"} <= set(c) <= set(_CLOUD_KEYS):
+                fail(field, 'expected {"center_deg": [AR, PE, SE], "intensity": x} '
+                            'and optionally "sigma_deg": [AR, PE, SE]')
             center = _state(c["center_deg"], f"{field}.center_deg", RANGES_DEG, fail)
             i = c["intensity"]
             if not _is_number(i) or not (0 < i <= 1):
                 fail(f"{field}.intensity", f"expected a number in (0, 1], got {i!r}")
-            clouds.append(Cloud(tuple(center), float(i)))
+            sigma = None
+            if "sigma_deg" in c:
+                sigma = _vector(c["sigma_deg"], f"{field}.sigma_deg", fail)
+                if not all(MIN_SIGMA_DEG <= v <= MAX_SIGMA_DEG for v in sigma):
+                    fail(f"{field}.sigma_deg", f"widths must be in [{MIN_SIGMA_DEG:g}, "
+                                               f"{MAX_SIGMA_DEG:g}] deg, got {sigma}")
+                sigma = tuple(sigma)
+            clouds.append(Cloud(tuple(center), float(i), sigma))
 
         fam = None
         if "familiarisation" in data:
@@ -198,13 +224,20 @@ class Task:
         d = {"name": self.name, "description": self.description,
              "start_deg": self.start_deg.tolist(), "waypoints_deg": self.waypoints_given.tolist(),
              "speed_deg_s": self.speed_deg_s,
-             "clouds": [{"center_deg": list(c.center_deg), "intensity": c.intensity} for c in self.clouds]}
+             "clouds": [c.to_dict() for c in self.clouds]}
         if tuple(map(tuple, self.rom_deg)) != tuple(RANGES_DEG):
             d["rom_deg"] = {"min": [lo for lo, _ in self.rom_deg], "max": [hi for _, hi in self.rom_deg]}
         f = self.familiarisation
         if f is not None:
             d["familiarisation"] = {"explore_s": f.explore_s, "level_s": f.level_s, "levels": list(f.levels)}
         return d
+
+    @property
+    def sha256(self):
+        """SHA-256 (hex) of the task definition: `to_dict` as canonical JSON (sorted keys,
+        no spaces), so the same task hashes the same whatever its file's layout."""
+        text = json.dumps(self.to_dict(), sort_keys=True, separators=(",", ":"), ensure_ascii=True)
+        return hashlib.sha256(text.encode("ascii")).hexdigest()
 
     # -- the path -----------------------------------------------------------------------
     def _plan(self):
@@ -303,26 +336,36 @@ class Task:
         return np.concatenate(pts)
 
     # -- the reference map --------------------------------------------------------------
-    def reference_map(self, resolution_deg=4.0, widths_deg=(60.0, 25.0, 25.0)):
-        """The task's reference discomfort map: its clouds drawn with paper eqs. 2-4.
+    def reference_map(self, resolution_deg=4.0, widths_deg=WIDTHS_DEG):
+        """The task's reference discomfort map: the maximum of its clouds (eq. 2), each drawn
+        with its own ``sigma_deg`` or, without one, as a press of its intensity would be with
+        the map's ``widths_deg`` (eqs. 3-4).
 
-        Returns a `DiscomfortMap` (all zeros for a task without clouds, e.g. free mode).
+        Returns a `DiscomfortMap` (all zeros for a task without clouds, e.g. free mode). It is
+        built once per grid and widths and shared (the same object every call): treat it as
+        read-only.
         """
-        m = DiscomfortMap(resolution_deg, widths_deg)
-        for c in self.clouds:
-            m.update(c.center_deg, c.intensity)
-        return m
+        key = (float(resolution_deg), tuple(float(w) for w in widths_deg))
+        if self._reference is None or self._reference[0] != key:
+            m = DiscomfortMap(resolution_deg, widths_deg)
+            for c in self.clouds:
+                if c.sigma_deg is None:
+                    m.update(c.center_deg, c.intensity)
+                else:
+                    m.add_cloud(c.center_deg, c.intensity, c.sigma_deg)
+            self._reference = (key, m)
+        return self._reference[1]
 
-    def reference_intensity(self, alpha_deg, resolution_deg=4.0):
-        """i_ref(alpha): trilinear interpolation of the reference map grid at alpha (deg).
+    def reference_intensity(self, alpha_deg, resolution_deg=4.0, widths_deg=WIDTHS_DEG):
+        """i_ref(alpha): trilinear interpolation at alpha (deg) of `reference_map` on the same
+        grid and widths, i.e. of the very map a session saves as ``reference_map``.
 
         NaN for a task without a reference. Accepts (3,) or (N, 3).
         """
         if not self.has_reference:
             return np.full(np.shape(alpha_deg)[:-1], np.nan)[()]
-        if self._reference is None or self._reference.resolution_deg != resolution_deg:
-            self._reference = self.reference_map(resolution_deg)
-        return trilinear(self._reference.values, self._reference.axes, alpha_deg)
+        ref = self.reference_map(resolution_deg, widths_deg)
+        return trilinear(ref.values, ref.axes, alpha_deg)
 
     def __repr__(self):
         return (f"Task({self.name!r}, {self.n_phases} phases, {self.duration_s:.1f} s, "

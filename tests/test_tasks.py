@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings, strategies as st
 from scipy.interpolate import RegularGridInterpolator
 
-from bullet_therapy.tasks import RAMP_S, Task, TaskError, load_task, trilinear
+from bullet_therapy.tasks import RAMP_S, Cloud, Task, TaskError, load_task, trilinear
 
 
 @pytest.mark.parametrize("name, n_regions_min", [("A", 1), ("B", 2), ("C", 3)])
@@ -86,19 +86,90 @@ def test_path_samples_include_waypoints_and_are_dense():
         assert np.min(np.linalg.norm(pts - w, axis=1)) < 1e-9
 
 
-def test_reference_map_is_the_clouds_by_eq3():
-    task = load_task("A")
+@pytest.mark.parametrize("name", ["A", "B", "C", "Aplateau", "Cplateau"])
+def test_reference_map_is_the_clouds_by_eq3(name):
+    """Each cloud with its own sigma_deg, or eq. 3's widths at its intensity; eq. 2's max."""
+    task = load_task(name)
     ref = task.reference_map()
     ar, pe, se = ref.axes
     A, P, S = np.meshgrid(ar, pe, se, indexing="ij")
     dense = np.zeros(A.shape)
     for c in task.clouds:
-        sig = c.intensity * np.array([60, 25, 25]) / 4
+        sig = np.array(c.sigma_deg) if c.sigma_deg is not None else c.intensity * np.array([60, 25, 25]) / 4
         f = c.intensity * np.exp(-0.5 * (((A - c.center_deg[0]) / sig[0]) ** 2
                                          + ((P - c.center_deg[1]) / sig[1]) ** 2
                                          + ((S - c.center_deg[2]) / sig[2]) ** 2))
         dense = np.maximum(dense, f)
     assert np.max(np.abs(ref.values - dense)) < 1e-3
+
+
+def test_reference_intensity_uses_the_same_widths_as_the_saved_reference_map():
+    """A cloud without sigma_deg takes the session's widths in the lookup and the saved map alike."""
+    task = Task("t", [0, 0, 90], [[0, 60, 90]], 3.0, [Cloud((0.0, 30.0, 90.0), 0.8)])
+    for widths in [(60.0, 25.0, 25.0), (60.0, 40.0, 40.0)]:
+        ref = task.reference_map(4.0, widths)
+        interp = RegularGridInterpolator(ref.axes, ref.values, method="linear")
+        pt = np.array([0.0, 36.0, 93.0])
+        assert task.reference_intensity(pt, 4.0, widths) == pytest.approx(float(interp(pt[None])[0]), abs=1e-12)
+    wide = task.reference_intensity([0.0, 36.0, 93.0], 4.0, (60.0, 40.0, 40.0))
+    assert wide > task.reference_intensity([0.0, 36.0, 93.0], 4.0, (60.0, 25.0, 25.0))
+
+
+def _dip(x):
+    """Deepest dip of a 1-D trace: max over samples of min(max before, max after) - value;
+    0 for a trace that only rises then falls."""
+    x = np.asarray(x, dtype=float)
+    before = np.maximum.accumulate(x)
+    after = np.maximum.accumulate(x[::-1])[::-1]
+    return float(np.max(np.minimum(before, after) - x)) if len(x) else 0.0
+
+
+def _exact_field(task, alpha):
+    out = np.zeros(len(alpha))
+    for c in task.clouds:
+        sig = np.array(c.sigma_deg) if c.sigma_deg is not None else c.intensity * np.array([15, 6.25, 6.25])
+        out = np.maximum(out, c.intensity * np.exp(-0.5 * np.sum(((alpha - c.center_deg) / sig) ** 2, axis=1)))
+    return out
+
+
+@pytest.mark.parametrize("name", ["A", "B", "C"])
+def test_default_references_have_no_ripple_along_the_path(name):
+    """Inside each region (the exact field > 0.3 along the path) the reference intensity heard
+    along the path has no dip deeper than 0.02 that the region's own shape does not have."""
+    task = load_task(name)
+    alpha = task.alpha_ref(np.arange(0.0, task.path_duration_s, 0.01))
+    exact = _exact_field(task, alpha)
+    heard = task.reference_intensity(alpha)
+    m = np.concatenate([[False], exact > 0.3, [False]]).astype(int)
+    starts, ends = np.flatnonzero(np.diff(m) == 1), np.flatnonzero(np.diff(m) == -1)
+    assert len(starts) >= {"A": 1, "B": 2, "C": 3}[name]
+    for a, b in zip(starts, ends):
+        assert _dip(heard[a:b]) <= _dip(exact[a:b]) + 0.02
+
+
+@pytest.mark.parametrize("name", ["A", "B", "C"])
+def test_default_references_are_graded_and_reconstructible(name):
+    """Regions of different peaks, each on the path; a perfect participant (i = i_ref, no
+    delay) scores at most half of what pressing nothing scores (3-D reading)."""
+    from bullet_therapy.metrics import baselines
+
+    task = load_task(name)
+    peaks = [c.intensity for c in task.clouds]
+    assert len(set(peaks)) == len(peaks)
+    path = task.path(0.5)
+    for c in task.clouds:     # the centre lies on the path
+        assert np.min(np.linalg.norm(path - np.array(c.center_deg), axis=1)) < 0.5
+    alpha = task.alpha_ref(np.arange(0.0, task.path_duration_s, 0.01))
+    b = baselines(alpha, task.reference_intensity(alpha), task.reference_map().values)
+    assert b["map_score_perfect"] <= 0.5 * b["map_score_nothing"]
+
+
+def test_plateau_tasks_are_kept_as_named_extras():
+    for t in "ABC":
+        old, new = load_task(f"{t}plateau"), load_task(t)
+        assert old.label == f"{t}plateau"
+        np.testing.assert_array_equal(old.waypoints_deg, new.waypoints_deg)
+        assert all(c.intensity == 1.0 and c.sigma_deg is None for c in old.clouds)
 
 
 def test_reference_intensity_matches_scipy_trilinear():
@@ -152,6 +223,10 @@ def test_user_task_file_loads(tmp_path):
     ({"clouds": [{"center_deg": [0, 0, 90], "intensity": 1.5}]}, "clouds[0].intensity"),
     ({"clouds": [{"center_deg": [0, 0, 90]}]}, "clouds[0]"),
     ({"clouds": {}}, "clouds"),
+    ({"clouds": [{"center_deg": [0, 0, 90], "intensity": 0.5, "sigma_deg": [1, 2]}]}, "clouds[0].sigma_deg"),
+    ({"clouds": [{"center_deg": [0, 0, 90], "intensity": 0.5, "sigma_deg": [15, 0, 6]}]}, "clouds[0].sigma_deg"),
+    ({"clouds": [{"center_deg": [0, 0, 90], "intensity": 0.5, "sigma_deg": [15, 1e9, 6]}]}, "clouds[0].sigma_deg"),
+    ({"clouds": [{"center_deg": [0, 0, 90], "intensity": 0.5, "width": 3}]}, "clouds[0]"),
     ({"rom_deg": {"min": [0, 0, 0]}}, "rom_deg"),
     ({"rom_deg": {"min": [-90, -20, 0], "max": [90, 5, 144]}}, "waypoints_deg[0]"),
     ({"rom_deg": {"min": [-90, 50, 0], "max": [90, 20, 144]}}, "rom_deg.PE"),
