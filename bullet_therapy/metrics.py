@@ -10,6 +10,8 @@ import math
 
 import numpy as np
 
+from .discomfort_map import WIDTHS_DEG, DiscomfortMap, interpolate_layer
+
 #: Cells where neither map exceeds this are outside the support and not scored.
 SUPPORT_THRESHOLD = 0.01
 #: Lags searched by `response_delay`, s.
@@ -48,6 +50,138 @@ def map_score(drawn, reference, threshold=SUPPORT_THRESHOLD):
         raise ValueError(f"map shapes differ: drawn {drawn.shape}, reference {reference.shape}")
     support = (drawn > threshold) | (reference > threshold)
     return _rmse(drawn[support], reference[support])
+
+
+def map_score_layer(drawn, reference, ar_axis, threshold=SUPPORT_THRESHOLD, ar_deg=0.0):
+    """The map score's layer reading (DESIGN.md section 5): both maps interpolated to the PE x
+    SE layer at AR = ``ar_deg`` (linear between the two nearest AR layers of ``ar_axis``:
+    on the 4 deg grid, half of AR = -2 and half of AR = +2), then `map_score` of the two
+    layers. The paper shows its maps at AR = 0 (AR was locked there, Sec. III-A)."""
+    drawn = np.asarray(drawn, dtype=float)
+    reference = np.asarray(reference, dtype=float)
+    if drawn.shape != reference.shape:
+        raise ValueError(f"map shapes differ: drawn {drawn.shape}, reference {reference.shape}")
+    return map_score(interpolate_layer(drawn, ar_axis, ar_deg),
+                     interpolate_layer(reference, ar_axis, ar_deg), threshold)
+
+
+def baselines(alpha_hat_deg, reference_intensity, reference_map, resolution_deg=4.0,
+              widths_deg=WIDTHS_DEG, threshold=SUPPORT_THRESHOLD):
+    """Floor and ceiling of every score on one trial's own path (DESIGN.md section 5).
+
+    *Nothing pressed* (i = 0: an empty map) and a *perfect participant* (i = i_ref(t) at
+    ``alpha_hat(t)``, no delay, drawn with eqs. 2-4): the intensity score, the map score
+    (3-D) and its layer reading for both. Returns a dict keyed like ``table1.csv``'s columns
+    (``intensity_score_nothing``, ..., ``map_score_layer_perfect``).
+    """
+    alpha = np.asarray(alpha_hat_deg, dtype=float)
+    ref_i = np.asarray(reference_intensity, dtype=float)
+    ref_map = np.asarray(reference_map, dtype=float)
+    perfect = DiscomfortMap.from_samples(alpha, np.clip(ref_i, 0.0, 1.0), resolution_deg, widths_deg)
+    ar = perfect.axes[0]
+    empty = np.zeros_like(ref_map)
+    return {
+        "intensity_score_nothing": intensity_score(ref_i, np.where(np.isfinite(ref_i), 0.0, np.nan)),
+        "intensity_score_perfect": intensity_score(ref_i, ref_i),
+        "map_score_nothing": map_score(empty, ref_map, threshold),
+        "map_score_perfect": map_score(perfect.values, ref_map, threshold),
+        "map_score_layer_nothing": map_score_layer(empty, ref_map, ar, threshold),
+        "map_score_layer_perfect": map_score_layer(perfect.values, ref_map, ar, threshold),
+    }
+
+
+#: Along-path location (DESIGN.md section 5): a crossing is where i_ref exceeds this ...
+CROSSING_LEVEL = 0.3
+#: ... widened by this much arc (deg) on each side ...
+CROSSING_MARGIN_DEG = 12.0
+#: ... and a crossing whose response peaks below this is missed (counted, not measured).
+MISSED_PEAK = 0.05
+
+
+def arc_length(alpha_deg):
+    """Arc length (deg) of a path in the PE-SE plane, from its first sample; NaN rows add
+    nothing (the path is taken as straight across them)."""
+    a = np.asarray(alpha_deg, dtype=float)[:, 1:]
+    step = np.hypot(*np.diff(a, axis=0).T) if len(a) > 1 else np.zeros(0)
+    return np.concatenate([[0.0], np.cumsum(np.where(np.isfinite(step), step, 0.0))])
+
+
+def _stretches(mask):
+    """(first, last) sample indices of each maximal run of True in ``mask``."""
+    m = np.concatenate([[False], np.asarray(mask, dtype=bool), [False]])
+    d = np.diff(m.astype(int))
+    return list(zip(np.flatnonzero(d == 1), np.flatnonzero(d == -1) - 1))
+
+
+def _first_half_peak(s, x):
+    """Arc length where ``x`` first reaches half its own peak (x finite and of peak > 0)."""
+    return float(s[np.argmax(x >= 0.5 * np.max(x))])
+
+
+def location_shifts(alpha_hat_deg, reference_intensity, intensity, level=CROSSING_LEVEL,
+                    margin_deg=CROSSING_MARGIN_DEG, missed_peak=MISSED_PEAK):
+    """Where along the path discomfort was drawn, against where it is (DESIGN.md section 5).
+
+    Along the arc length ``s`` of ``alpha_hat`` in the PE-SE plane, each crossing of a
+    reference region (a maximal stretch of samples with ``reference_intensity > level``,
+    widened by ``margin_deg`` of arc on each side, clipped to the path, split at the midpoint
+    between two stretches where widened windows overlap) gives:
+
+    - the **leading-edge shift**: the ``s`` where ``intensity`` first reaches half its own
+      peak in the window, minus the same for ``reference_intensity``;
+    - the **centroid shift**: the intensity-weighted mean ``s`` minus the reference-weighted.
+
+    Both are gain-invariant; positive means drawn late. NaN samples are ignored; a crossing
+    whose response peaks below ``missed_peak`` is *missed* (counted, not measured). Returns a
+    dict: ``crossings`` (one dict each: ``s_from``, ``s_to``, ``leading_edge_shift_deg``,
+    ``centroid_shift_deg``, ``missed``), ``n_crossings``, ``n_missed``, and the trial's
+    medians over its measured crossings: ``location_error_deg`` (of the absolute
+    leading-edge shifts), ``centroid_shift_deg`` (signed), ``abs_centroid_shift_deg``;
+    NaN when no crossing was measured.
+    """
+    alpha = np.asarray(alpha_hat_deg, dtype=float)
+    ref = np.asarray(reference_intensity, dtype=float)
+    res = np.asarray(intensity, dtype=float)
+    if not (alpha.ndim == 2 and alpha.shape[1] == 3 and ref.shape == res.shape == (len(alpha),)):
+        raise ValueError("location_shifts: alpha_hat (N, 3), reference and intensity (N,) of one length")
+    s = arc_length(alpha) if len(alpha) else np.zeros(0)
+    runs = _stretches(np.isfinite(ref) & (ref > level))
+    windows = []
+    for k, (a, b) in enumerate(runs):
+        lo, hi = s[a] - margin_deg, s[b] + margin_deg
+        if k > 0:
+            lo = max(lo, 0.5 * (s[runs[k - 1][1]] + s[a]))
+        if k + 1 < len(runs):
+            hi = min(hi, 0.5 * (s[b] + s[runs[k + 1][0]]))
+        # s never decreases, so a window of arc is one run of samples.
+        i0 = min(int(np.searchsorted(s, lo, side="left")), a)
+        i1 = max(int(np.searchsorted(s, hi, side="right")) - 1, b)
+        windows.append((i0, i1))
+    crossings = []
+    for i0, i1 in windows:
+        sw, rw, xw = s[i0:i1 + 1], ref[i0:i1 + 1], res[i0:i1 + 1]
+        # Each series over its own finite samples: a response that resumes inside a region
+        # is late there, and the reference's edge is where the region is.
+        okr, okx = np.isfinite(rw), np.isfinite(xw)
+        c = {"s_from": float(sw[0]), "s_to": float(sw[-1]), "leading_edge_shift_deg": math.nan,
+             "centroid_shift_deg": math.nan, "missed": True}
+        if np.any(okx) and np.max(xw[okx]) >= missed_peak:
+            sr, ro = sw[okr], rw[okr]
+            sx, xo = sw[okx], np.clip(xw[okx], 0.0, None)
+            c["leading_edge_shift_deg"] = _first_half_peak(sx, xo) - _first_half_peak(sr, ro)
+            c["centroid_shift_deg"] = float(np.sum(xo * sx) / np.sum(xo) - np.sum(ro * sr) / np.sum(ro))
+            c["missed"] = False
+        crossings.append(c)
+    measured = [c for c in crossings if not c["missed"]]
+
+    def median(values):
+        return float(np.median(values)) if len(values) else math.nan
+
+    return {"crossings": crossings, "n_crossings": len(crossings),
+            "n_missed": len(crossings) - len(measured),
+            "location_error_deg": median([abs(c["leading_edge_shift_deg"]) for c in measured]),
+            "centroid_shift_deg": median([c["centroid_shift_deg"] for c in measured]),
+            "abs_centroid_shift_deg": median([abs(c["centroid_shift_deg"]) for c in measured])}
 
 
 def response_delay(t, reference, response, max_delay_s=MAX_DELAY_S):

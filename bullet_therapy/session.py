@@ -24,8 +24,10 @@ from .beeps import BeepScheduler
 from .discomfort_map import DiscomfortMap
 from .journal import Journal
 from .safety import DiscomfortHold, InputWatchdog, LimitMonitor, Limits
-from .metrics import SUPPORT_THRESHOLD, familiarisation_summary, intensity_score, map_score
+from .metrics import (SUPPORT_THRESHOLD, familiarisation_summary, intensity_score, map_score,
+                      map_score_layer)
 from .reachability import UnreachableError
+from .tasks import trilinear
 
 PHYSICS_DT = 0.001
 
@@ -252,7 +254,8 @@ class TrialLoop:
         alpha_true = self.world.ground_truth()
         fam = self.task.familiarisation
         if fam is None:
-            i_ref = i_beep = float(self.task.reference_intensity(alpha_hat, self.config.resolution_deg))
+            i_ref = i_beep = (float(trilinear(self.reference.values, self.reference.axes, alpha_hat))
+                              if self.task.has_reference else math.nan)
         else:
             # Familiarisation: a played level, or (exploring) the participant's own last press,
             # so that they hear the beep rate their press corresponds to.
@@ -321,6 +324,9 @@ class TrialLoop:
             "input": cfg.input, "audio": cfg.audio, "widths_deg": list(cfg.widths_deg),
             "operator": cfg.operator, "notes": cfg.notes, "t_s": cfg.t_s,
             "support_threshold": cfg.support_threshold, "delay_compensation_s": 0.0,
+            "gain_compensation": 1.0, "gh_center_m": _plain(getattr(self.world, "gh_center_m", None)),
+            "gh_calibration": None, "gh_offset_mm": _plain(getattr(self.world, "gh_offset_mm", None)),
+            "task_sha256": self.task.sha256, "patient": None,
             "version": __version__, "started_at": self.started_at or "",
             "events": list(self.events),
             "mode": cfg.mode, "resolution_deg": cfg.resolution_deg,
@@ -337,6 +343,11 @@ class TrialLoop:
         columns = {k: log[k].copy() for k in SAMPLE_COLUMNS}
         return assemble_session(self.task, self.metadata(), columns, self.beeps.onsets,
                                 self.map.values.copy(), self.reference.values.copy())
+
+
+def _plain(v):
+    """A 3-vector as a JSON list (None stays None)."""
+    return None if v is None else [float(x) for x in np.asarray(v, dtype=float).reshape(3)]
 
 
 #: The logged quantities of one sample, in the order a journal stores them.
@@ -358,8 +369,11 @@ def assemble_session(task, metadata, columns, onsets, map_values=None, reference
     if reference_values is None:
         reference_values = task.reference_map(resolution, widths).values
     ar, pe, se = DiscomfortMap(resolution, widths).axes
+    n = len(columns["t"])
     arrays = {"ar_deg": ar, "pe_deg": pe, "se_deg": se, "map": map_values,
               "reference_map": reference_values, **columns,
+              "true_discomfort_map": np.full(np.shape(map_values), np.nan),
+              "felt_intensity": np.full(n, np.nan),
               "beep_onsets": np.asarray(onsets, dtype=float)}
     ref_i, i = columns["reference_intensity"], columns["intensity"]
     fam = task.familiarisation
@@ -368,6 +382,9 @@ def assemble_session(task, metadata, columns, onsets, map_values=None, reference
         intensity_score(ref_i, i) if task.has_reference or fam else np.nan)
     arrays["map_score"] = np.float64(
         map_score(map_values, reference_values, metadata["support_threshold"])
+        if task.has_reference else np.nan)
+    arrays["map_score_layer"] = np.float64(
+        map_score_layer(map_values, reference_values, ar, metadata["support_threshold"])
         if task.has_reference else np.nan)
     metadata = dict(metadata)
     if fam is not None:

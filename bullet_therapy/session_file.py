@@ -43,7 +43,9 @@ from .errors import BadInput
 
 __all__ = [
     "SCHEMA",
+    "OLD_SCHEMAS",
     "REQUIRED_METADATA",
+    "gain_compensation",
     "ARRAY_KEYS",
     "SessionFileError",
     "SessionExistsError",
@@ -61,20 +63,28 @@ __all__ = [
     "write_new_session",
 ]
 
-SCHEMA = "bullet_therapy.session/1"
+SCHEMA = "bullet_therapy.session/2"
+#: Earlier schemas a reader still accepts; `read_session` fills what they lack (`_upgrade`).
+OLD_SCHEMAS = ("bullet_therapy.session/1",)
 
 REQUIRED_METADATA = (
     "participant", "task", "run", "side", "seed", "input", "audio", "widths_deg",
-    "operator", "notes", "t_s", "support_threshold", "delay_compensation_s", "version",
-    "started_at", "events",
+    "operator", "notes", "t_s", "support_threshold", "delay_compensation_s",
+    "gain_compensation", "gh_center_m", "gh_calibration", "gh_offset_mm", "task_sha256",
+    "patient", "version", "started_at", "events",
 )
+#: Metadata keys schema /2 added: a /1 file reads with them null.
+METADATA_ADDED_IN_2 = ("gain_compensation", "gh_center_m", "gh_calibration", "gh_offset_mm",
+                       "task_sha256", "patient")
 
 AXIS_KEYS = ("ar_deg", "pe_deg", "se_deg")
-MAP_KEYS = ("map", "reference_map")
+MAP_KEYS = ("map", "reference_map", "true_discomfort_map")
 STATE_KEYS = ("alpha_hat_deg", "alpha_true_deg", "alpha_ref_deg")
-SCORE_KEYS = ("intensity_score", "map_score")
-ARRAY_KEYS = AXIS_KEYS + MAP_KEYS + ("t",) + STATE_KEYS + (
-    "intensity", "reference_intensity", "beep_onsets") + SCORE_KEYS
+SAMPLE_KEYS = ("intensity", "reference_intensity", "felt_intensity")
+SCORE_KEYS = ("intensity_score", "map_score", "map_score_layer")
+ARRAY_KEYS = AXIS_KEYS + MAP_KEYS + ("t",) + STATE_KEYS + SAMPLE_KEYS + ("beep_onsets",) + SCORE_KEYS
+#: Array keys schema /2 added: a /1 file reads with them NaN-filled.
+ARRAYS_ADDED_IN_2 = ("true_discomfort_map", "felt_intensity", "map_score_layer")
 
 _STRING_FIELDS = ("participant", "task", "input", "audio", "operator", "notes", "version",
                   "started_at")
@@ -155,15 +165,18 @@ def empty_arrays(ar_deg, pe_deg, se_deg, n: int = 0) -> dict:
     return {
         "ar_deg": axes[0], "pe_deg": axes[1], "se_deg": axes[2],
         "map": np.zeros(shape), "reference_map": np.zeros(shape),
+        "true_discomfort_map": np.full(shape, np.nan),
         "t": np.full(n, np.nan),
         "alpha_hat_deg": np.full((n, 3), np.nan),
         "alpha_true_deg": np.full((n, 3), np.nan),
         "alpha_ref_deg": np.full((n, 3), np.nan),
         "intensity": np.full(n, np.nan),
         "reference_intensity": np.full(n, np.nan),
+        "felt_intensity": np.full(n, np.nan),
         "beep_onsets": np.zeros(0),
         "intensity_score": np.float64(np.nan),
         "map_score": np.float64(np.nan),
+        "map_score_layer": np.float64(np.nan),
     }
 
 
@@ -173,7 +186,8 @@ def example_metadata(**overrides) -> dict:
         "participant": "sim", "task": "free", "run": 1, "side": "left", "seed": None,
         "input": "sim", "audio": "none", "widths_deg": [60.0, 25.0, 25.0], "operator": "",
         "notes": "", "t_s": 0.01, "support_threshold": 0.01, "delay_compensation_s": 0.0,
-        "version": "", "started_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "gain_compensation": 1.0, "gh_center_m": None, "gh_calibration": None,
+        "gh_offset_mm": None, "task_sha256": None, "patient": None, "version": "", "started_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "events": [],
     }
     meta.update(overrides)
@@ -244,6 +258,20 @@ def validate_metadata(metadata, where="<metadata>") -> dict:
         bad("support_threshold", "expected a number >= 0")
     if not _is_number(meta["delay_compensation_s"]):
         bad("delay_compensation_s", "expected a number of seconds")
+    g = meta["gain_compensation"]
+    if not (g is None or (_is_number(g) and g > 0)):
+        bad("gain_compensation", "expected a positive number (1: not compensated) or null")
+    for k in ("gh_center_m", "gh_offset_mm"):
+        v = meta[k]
+        if not (v is None or (isinstance(v, list) and len(v) == 3 and all(_is_number(x) for x in v))):
+            bad(k, "expected 3 numbers or null")
+    if not (meta["gh_calibration"] is None or isinstance(meta["gh_calibration"], dict)):
+        bad("gh_calibration", "expected an object {center_m, residual_mm, method, motion_s} or null")
+    if not (meta["task_sha256"] is None or (isinstance(meta["task_sha256"], str)
+                                            and re.fullmatch(r"[0-9a-f]{64}", meta["task_sha256"]))):
+        bad("task_sha256", "expected 64 lowercase hex digits or null")
+    if not (meta["patient"] is None or isinstance(meta["patient"], dict)):
+        bad("patient", "expected an object (the simulated patient) or null")
     events = meta["events"]
     if not isinstance(events, list):
         bad("events", "expected a list of {t, kind, detail}")
@@ -311,7 +339,7 @@ def validate_arrays(arrays, where="<arrays>") -> dict:
     for k in STATE_KEYS:
         if a[k].shape != (n, 3):
             shape_error(k, f"({n}, 3) (N, [AR, PE, SE])")
-    for k in ("intensity", "reference_intensity"):
+    for k in SAMPLE_KEYS:
         if a[k].shape != (n,):
             shape_error(k, f"({n},) (N,)")
     if a["beep_onsets"].ndim != 1:
@@ -432,6 +460,29 @@ def _load_string(npz, key: str, where) -> str:
     return str(v[()])
 
 
+def _upgrade(metadata, raw):
+    """A /1 file's contents with the keys /2 added: null metadata, NaN-filled arrays (the
+    grid shape from the file's own axes, the sample count from its ``t``)."""
+    if isinstance(metadata, dict):
+        metadata = {**{k: None for k in METADATA_ADDED_IN_2}, **metadata}
+    raw = dict(raw)
+    try:
+        grid = tuple(np.shape(raw[k])[0] for k in AXIS_KEYS)
+        n = np.shape(raw["t"])[0]
+    except (IndexError, KeyError):
+        grid, n = (0, 0, 0), 0      # mis-shaped axes or t: validate_arrays names them
+    raw.setdefault("true_discomfort_map", np.full(grid, np.nan))
+    raw.setdefault("felt_intensity", np.full(n, np.nan))
+    raw.setdefault("map_score_layer", np.float64(np.nan))
+    return metadata, raw
+
+
+def gain_compensation(metadata):
+    """The gain a session's intensity is divided by before drawing (1: none; null in a /1 file)."""
+    g = metadata.get("gain_compensation")
+    return 1.0 if g is None else float(g)
+
+
 def _refuse_constant(name):
     raise ValueError(f"{name} is not valid JSON")
 
@@ -467,15 +518,18 @@ def read_session(path) -> Session:
         raise SessionFileError(where, None, f"damaged .npz archive ({type(e).__name__}: {e})") from None
     with npz:
         schema = _load_string(npz, "schema", where)
-        if schema != SCHEMA:
+        if schema != SCHEMA and schema not in OLD_SCHEMAS:
             raise SessionFileError(where, "schema", f"unsupported schema {schema!r} (expected {SCHEMA!r})")
         text = _load_string(npz, "metadata", where)
         try:
             metadata = json.loads(text, parse_constant=_refuse_constant)
         except ValueError as e:
             raise SessionFileError(where, "metadata", f"not valid JSON ({e})") from None
-        metadata = validate_metadata(metadata, where)
-        raw = {k: _load_member(npz, k, where) for k in ARRAY_KEYS}
+        keys = ARRAY_KEYS if schema == SCHEMA else [k for k in ARRAY_KEYS if k not in ARRAYS_ADDED_IN_2]
+        raw = {k: _load_member(npz, k, where) for k in keys}
+    if schema != SCHEMA:
+        metadata, raw = _upgrade(metadata, raw)
+    metadata = validate_metadata(metadata, where)
     arrays = validate_arrays(raw, where)
     return Session(path=path, arrays=arrays, metadata=metadata, schema=schema)
 

@@ -783,6 +783,18 @@ class TherapyWorld:
     def mode(self):
         return self._mode
 
+    @property
+    def gh_center_m(self):
+        """The GH centre the estimate assumes, robot base frame (m)."""
+        return np.array(self._gh, dtype=float)
+
+    @property
+    def gh_offset_mm(self):
+        """The simulated person's true GH offset from the assumed centre (anterior, superior,
+        lateral; mm), or None when there is none."""
+        off = np.asarray(self.human.gh_offset_m, dtype=float)
+        return None if not np.any(off) else 1000.0 * off
+
     def _hold_here(self):
         q, _ = self._robot_state()
         self._p_r, self._R_r = iiwa.fk(q)

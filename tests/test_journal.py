@@ -13,6 +13,7 @@ import pytest
 from bullet_therapy.discomfort_map import DiscomfortMap
 from bullet_therapy.journal import JournalError, read_journal, recover
 from bullet_therapy.session_file import read_session
+from bullet_therapy.tasks import load_task
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -45,7 +46,8 @@ def test_sigkill_loses_at_most_about_a_second_and_recovers(tmp_path):
     np.testing.assert_array_equal(s.beep_onsets, onsets)
     rebuilt = DiscomfortMap.from_samples(s.alpha_hat_deg, s.intensity).values
     np.testing.assert_array_equal(s.map, rebuilt)
-    assert s.reference_map.max() > 0.9          # the task's reference came back too
+    # the task's reference came back too
+    np.testing.assert_array_equal(s.reference_map, load_task("A").reference_map().values)
     assert np.isfinite(float(s.intensity_score))
 
 

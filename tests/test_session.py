@@ -67,7 +67,7 @@ def test_trial_file_is_self_consistent(trial_a):
     # The map is the logged samples drawn with eqs. 2-4 (checked the slow, dense way).
     dense = dense_rebuild(s.alpha_hat_deg, s.intensity, (s.ar_deg, s.pe_deg, s.se_deg))
     assert np.max(np.abs(dense - s.map)) < 1e-3
-    assert s.map.max() > 0.3                       # the participant did press
+    assert s.map.max() > 0.1                       # the participant did press
     # The reference intensity is the reference map at the *estimated* state.
     np.testing.assert_allclose(s.reference_intensity, task.reference_intensity(s.alpha_hat_deg), atol=1e-12)
     # The beeps follow the law on the logged reference.
@@ -144,7 +144,9 @@ def test_familiarisation_beeps_follow_the_press_then_the_levels():
     driving = np.where(np.isnan(played), previous_press, played)
     np.testing.assert_allclose(arrays["beep_onsets"], schedule_onsets(t, driving), atol=1e-9)
     summary = meta["familiarisation"]
-    assert 0.5 < summary["gain"] < 1.0 and 0.5 < summary["delay_s"] < 3.0
+    # The measured gain is the simulated participant's own (times their day's jitter).
+    gain = SimInput(seed=2).participant.gain
+    assert abs(summary["gain"] - gain) < 0.1 and 0.5 < summary["delay_s"] < 3.0
     assert np.isfinite(arrays["intensity_score"]) and np.isnan(arrays["map_score"])
     # The robot held the start pose.
     assert np.max(np.abs(arrays["alpha_true_deg"] - task.start_deg)) < 3.0

@@ -170,9 +170,9 @@ def test_missing_key(tmp_path, good, key):
 
 
 def test_wrong_schema(tmp_path, good):
-    e = assert_refused(rewrite(tmp_path, good, "v2.npz", schema=np.str_("bullet_therapy.session/2")),
+    e = assert_refused(rewrite(tmp_path, good, "v3.npz", schema=np.str_("bullet_therapy.session/3")),
                        "schema")
-    assert "session/2" in str(e)
+    assert "session/3" in str(e)
     assert_refused(rewrite(tmp_path, good, "v0.npz", schema=np.array([SCHEMA])), "schema")
     assert_refused(rewrite(tmp_path, good, "vb.npz", schema=np.float64(1)), "schema")
 
@@ -401,3 +401,40 @@ def test_error_is_bad_input():
 def test_docstring_examples():
     import doctest
     assert doctest.testmod(sf).failed == 0
+
+
+def test_schema_1_files_read_with_the_keys_2_added(tmp_path, good):
+    """A /1 file (no map_score_layer, true_discomfort_map, felt_intensity; metadata without
+    the /2 keys) reads: NaN-filled arrays of the right shapes, null metadata."""
+    from bullet_therapy.session_file import ARRAYS_ADDED_IN_2, METADATA_ADDED_IN_2, OLD_SCHEMAS
+
+    m = members(good)
+    meta = json.loads(str(m["metadata"]))
+    for k in METADATA_ADDED_IN_2:
+        del meta[k]
+    old = {k: v for k, v in m.items() if k not in ARRAYS_ADDED_IN_2}
+    old["schema"] = np.str_(OLD_SCHEMAS[0])
+    old["metadata"] = np.str_(json.dumps(meta))
+    p = tmp_path / "v1.npz"
+    with open(p, "wb") as f:
+        np.savez(f, **old)
+    s = read_session(p)
+    assert s.schema == OLD_SCHEMAS[0]
+    assert np.isnan(s.map_score_layer) and s.map_score == 0.125
+    assert s.true_discomfort_map.shape == s.map.shape and np.all(np.isnan(s.true_discomfort_map))
+    assert s.felt_intensity.shape == s.t.shape and np.all(np.isnan(s.felt_intensity))
+    assert all(s.metadata[k] is None for k in METADATA_ADDED_IN_2)
+    np.testing.assert_array_equal(s.intensity, m["intensity"])
+    # ... and it can be written again, as a /2 file.
+    again = read_session(write_session(tmp_path / "v2.npz", s.arrays, s.metadata))
+    assert again.schema == SCHEMA and np.isnan(again.map_score_layer)
+
+
+@pytest.mark.parametrize("key, value", [("gain_compensation", 0), ("gain_compensation", "1"),
+                                        ("gh_center_m", [1, 2]), ("gh_offset_mm", "0,0,0"),
+                                        ("task_sha256", "abc"), ("patient", [1]),
+                                        ("gh_calibration", 3)])
+def test_schema_2_metadata_is_checked(tmp_path, key, value):
+    with pytest.raises(SessionFileError) as info:
+        write_session(tmp_path / "x.npz", make_arrays(), example_metadata(**{key: value}))
+    assert info.value.key == f"metadata.{key}"
