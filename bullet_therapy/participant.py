@@ -37,6 +37,7 @@ therapy mode the press does not move the robot, so a trial can be re-run offline
 from __future__ import annotations
 
 import math
+import zlib
 from collections import deque
 from dataclasses import asdict, dataclass, fields
 
@@ -45,7 +46,7 @@ import numpy as np
 from .beeps import BEEP_S, BeepScheduler
 
 __all__ = ["SILENT_CYCLE_S", "ParticipantModel", "Population", "Cohort", "SimulatedParticipant",
-           "respond", "participant_seed"]
+           "respond", "participant_seed", "trial_seed"]
 
 #: Onset-to-onset interval at zero intensity: tau_0 + tau_b(0) = 1.6 s.
 SILENT_CYCLE_S = 1.0 + 2 * BEEP_S
@@ -55,13 +56,14 @@ SILENT_CYCLE_S = 1.0 + 2 * BEEP_S
 class ParticipantModel:
     """Parameters of one simulated participant (see the module docstring).
 
-    The defaults are the medians of `Population` (the calibrated cohort); see
-    ``docs/participant_model.md`` for their sources.
+    The defaults are the medians of `Population`; ``gain`` and ``anticipation`` are the
+    model's two free parameters, fitted on task A (``bench/fit_participant.py``), the rest
+    have sources or stated a-priori values (``docs/participant_model.md``).
     """
 
     reaction_s: float = 0.25
-    gain: float = 0.6
-    anticipation: float = 0.45
+    gain: float = 0.35
+    anticipation: float = 0.576
     weber: float = 0.05
     detect_level: float = 0.15
     motor_tau_s: float = 0.15
@@ -120,9 +122,11 @@ class Population:
     truncated likewise. The others are the same for everyone.
     """
 
+    # gain and anticipation: the two free parameters, their medians fitted on task A only
+    # (bench/fit_participant.py prints them; a test checks these equal its output).
     reaction_s: tuple = (0.25, 0.25, 0.12, 0.6)
-    gain: tuple = (0.6, 0.06, 0.35, 0.95)
-    anticipation: tuple = (0.45, 0.15, 0.0, 1.0)
+    gain: tuple = (0.35, 0.06, 0.35, 0.95)
+    anticipation: tuple = (0.576, 0.15, 0.0, 1.0)
     weber: tuple = (0.05, 0.015, 0.02, 0.12)
     motor_tau_s: tuple = (0.15, 0.25, 0.06, 0.4)
     noise_sd: tuple = (0.04, 0.3, 0.01, 0.1)
@@ -163,6 +167,14 @@ class Population:
 def participant_seed(study_seed, participant):
     """The seed a study's participant ``participant`` (1, 2, ...) is drawn with."""
     return int(np.random.SeedSequence([int(study_seed), 0x9A57, int(participant)]).generate_state(1)[0])
+
+
+def trial_seed(study_seed, participant, task_label, repetition):
+    """The seed of one trial of a study, from ``(study seed, participant number, task label,
+    repetition)``: a 32-bit integer, the same on every machine and in every process."""
+    label = zlib.crc32(str(task_label).encode("utf-8"))
+    ss = np.random.SeedSequence([int(study_seed), 0x57D1, int(participant), label, int(repetition)])
+    return int(ss.generate_state(1)[0])
 
 
 class Cohort:

@@ -34,7 +34,6 @@ import queue as queue_mod
 import sys
 import time
 import traceback
-import zlib
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -45,7 +44,7 @@ from . import __version__
 from .cli import EXIT_INTERNAL, EXIT_OK, UsageError
 from .atomic import write_atomic
 from .errors import BadInput
-from .participant import Cohort, ParticipantModel, participant_seed
+from .participant import Cohort, ParticipantModel, participant_seed, trial_seed
 from .progress import ProgressBar
 from .session_file import SessionFileError, read_session, session_path
 
@@ -58,14 +57,6 @@ FAMILIARISATION = "fam"
 
 
 # --------------------------------------------------------------------------- the plan
-
-def trial_seed(study_seed, participant, task_label, repetition):
-    """The seed of one trial, from ``(study seed, participant number, task label,
-    repetition)``: a 32-bit integer, the same on every machine and in every process."""
-    label = zlib.crc32(str(task_label).encode("utf-8"))
-    ss = np.random.SeedSequence([int(study_seed), 0x57D1, int(participant), label, int(repetition)])
-    return int(ss.generate_state(1)[0])
-
 
 @dataclass(frozen=True)
 class TrialSpec:

@@ -79,7 +79,7 @@ def test_autostart_sim_map_grows_then_escape_stops_and_ctrl_q_saves(xdisplay, tm
         before = app.map_view.image_array().copy()
         assert before.shape[0] > 100 and before.shape[1] > 100
         # the simulated participant hears the beeps speed up and presses: the map grows
-        assert app.pump(8, until=lambda: float(loop.map.values.max()) > 0.3)
+        assert app.pump(8, until=lambda: float(loop.map.values.max()) > 0.15)
         app.pump(0.3)
         after = app.map_view.image_array()
         assert before.shape == after.shape
@@ -123,7 +123,7 @@ def test_autostart_sim_map_grows_then_escape_stops_and_ctrl_q_saves(xdisplay, tm
         saved = app.saved_path
         s, kinds = _events(saved)
         assert "protective_stop" in kinds
-        assert s.n_samples > 100 and float(np.nanmax(s.intensity)) > 0.3
+        assert s.n_samples > 100 and float(np.nanmax(s.intensity)) > 0.15
         assert np.array_equal(s.map, loop.map.values)
 
         _key(app.root, "<Control-q>")

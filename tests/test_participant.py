@@ -112,7 +112,7 @@ def test_gain_jitter_varies_the_gain_from_trial_to_trial():
     gains = np.array([SimulatedParticipant(m, seed=s).gain for s in range(400)])
     assert np.median(gains) == pytest.approx(0.6, rel=0.02)
     assert np.std(np.log(gains)) == pytest.approx(0.06, rel=0.15)
-    assert SimulatedParticipant(ParticipantModel(gain_jitter=0.0), seed=3).gain == 0.6
+    assert SimulatedParticipant(ParticipantModel(gain=0.6, gain_jitter=0.0), seed=3).gain == 0.6
 
 
 def test_bad_parameters_are_refused():
