@@ -7,11 +7,14 @@ ignored, a broken ``.npz`` is named in one line on stderr and skipped) and write
 
 - ``table1.csv``, ``table1.md``: per task, the mean and sample standard deviation (ddof = 1,
   `metrics.mean_std`) of the trials' *stored* intensity and map scores (paper Table I), the
-  mean response delay, and the same statistics for the delay-compensated copies; extra
-  columns after the required ones: the compensated intensity score and the map score with
-  the participant's familiarisation gain also divided out (see below);
+  mean response delay, the same statistics for the delay-compensated copies, then (DESIGN.md
+  section 5) the map score's layer reading, both scores' floor and ceiling on the trials' own
+  paths (`metrics.baselines`: nothing pressed, a perfect participant) and the along-path
+  location of the drawn discomfort, raw and compensated (`metrics.location_shifts`); extra
+  columns after those: the compensated scores with the participant's familiarisation gain
+  also divided out (see below), and crossing counts;
 - ``delays.csv``: one row per trial: its response delay (`metrics.response_delay`), the
-  participant's familiarisation delay and gain, and the raw and compensated scores;
+  participant's familiarisation delay and gain, the raw and compensated scores and locations;
 - ``fig6.png``/``.pdf``: the average drawn map per task (maximum over AR: AR is locked at 0
   and 0 is not a 4-deg grid node) above its reference map, with the path and its numbered
   phases; ``fig7.png``/``.pdf``: mean and spread (one standard deviation) of the input and
@@ -19,16 +22,23 @@ ignored, a broken ``.npz`` is named in one line on stderr and skipped) and write
 - ``compensated/<same relative path>.npz``: each reference trial again as a FULL session
   file whose map and scores are rebuilt from the intensity at ``t + delay`` (DESIGN.md
   section 3, ``delay_compensation_s`` in its metadata): the paper's Discussion asks that the
-  delay "be effectively identified and eliminated in our maps";
+  delay "be effectively identified and eliminated in our maps"; ``gain_compensated/``: the
+  same with the intensity also divided by the participant's familiarisation gain
+  (``gain_compensation`` in its metadata);
 - ``fig4/<stem>.png``/``.pdf`` on request: a Fig. 4-style figure of a trial (map snapshots
   over time, the input i(t), PE and SE over time);
 - ``report.md``: the table, what compensation and gain correction did, what was skipped.
 
+The delay removed is, by default, each participant's familiarisation delay (``--delay-source
+fam``): compensation is then judged with a delay measured on another trial, never fitted on
+the very trial being judged; a participant without a familiarisation file is not compensated.
+``--delay-source response`` uses each trial's own `metrics.response_delay` instead (the
+fitted-in-sample case, for comparison).
+
 Gain correction: the familiarisation trial measures how much a participant presses for a
 heard level (``gain``, `metrics.familiarisation_summary`); dividing the shifted input by it
-(clipped to 1) removes the systematic underestimation too. Such a map is no longer "the
-input drawn with eqs. 2-4", so it is reported as a score only, never written as a session
-file.
+(clipped to 1) removes the systematic underestimation too (``gain_compensation``, DESIGN.md
+section 3).
 """
 
 from __future__ import annotations
@@ -47,8 +57,9 @@ import numpy as np
 from .cli import EXIT_OK, EXIT_USAGE, UsageError
 from .atomic import write_atomic
 from .discomfort_map import DiscomfortMap
-from .metrics import intensity_score, map_score, mean_std, response_delay
-from .session_file import SessionFileError, read_session, write_session
+from .metrics import (baselines, intensity_score, location_shifts, map_score, map_score_layer,
+                      mean_std, response_delay)
+from .session_file import SessionFileError, gain_compensation, read_session, write_session
 
 __all__ = ["TABLE1_COLUMNS", "TrialResult", "Report", "compensated_intensity", "rebuild_map",
            "compensate", "find_sessions", "analyze", "run_analyze", "write_fig4",
@@ -57,14 +68,32 @@ __all__ = ["TABLE1_COLUMNS", "TrialResult", "Report", "compensated_intensity", "
 TABLE1_COLUMNS = ("task", "n_trials", "intensity_score_mean", "intensity_score_std",
                   "map_score_mean", "map_score_std", "delay_s_mean",
                   "map_score_compensated_mean", "map_score_compensated_std")
-#: Columns after the required ones (beyond the paper).
-TABLE1_EXTRA = ("intensity_score_compensated_mean", "map_score_gain_corrected_mean",
-                "map_score_gain_corrected_std")
+#: DESIGN.md section 5's columns, in its order, after the required ones.
+TABLE1_READINGS = ("map_score_layer_mean", "map_score_layer_std", "intensity_score_nothing",
+                   "intensity_score_perfect", "map_score_nothing", "map_score_perfect",
+                   "map_score_layer_nothing", "map_score_layer_perfect",
+                   "location_error_deg_mean", "location_error_compensated_deg_mean",
+                   "centroid_shift_deg_mean", "centroid_shift_compensated_deg_mean",
+                   "abs_centroid_shift_deg_mean", "abs_centroid_shift_compensated_deg_mean")
+#: Columns after those (beyond DESIGN.md): compensation with the gain divided out too, and
+#: how many reference crossings were measured or missed.
+TABLE1_EXTRA = ("intensity_score_compensated_mean", "map_score_layer_compensated_mean",
+                "intensity_score_gain_corrected_mean", "map_score_gain_corrected_mean",
+                "map_score_gain_corrected_std", "map_score_layer_gain_corrected_mean",
+                "n_crossings", "n_missed", "n_missed_compensated", "n_not_compensated")
 DELAY_COLUMNS = ("file", "participant", "task", "run", "n_samples", "duration_s",
-                 "intensity_score", "map_score", "delay_s", "fam_delay_s", "fam_gain",
-                 "delay_compensation_s", "intensity_score_compensated", "map_score_compensated",
-                 "map_score_gain_corrected", "compensated_file")
-DELAY_SOURCES = ("response", "fam")
+                 "intensity_score", "map_score", "map_score_layer", "delay_s", "fam_delay_s",
+                 "fam_gain", "delay_compensation_s", "intensity_score_compensated",
+                 "map_score_compensated", "map_score_layer_compensated",
+                 "intensity_score_gain_corrected", "map_score_gain_corrected",
+                 "map_score_layer_gain_corrected",
+                 "location_error_deg", "location_error_compensated_deg", "centroid_shift_deg",
+                 "centroid_shift_compensated_deg", "abs_centroid_shift_deg",
+                 "abs_centroid_shift_compensated_deg", "n_crossings", "n_missed",
+                 "n_missed_compensated", "intensity_score_nothing", "map_score_nothing",
+                 "map_score_perfect", "map_score_layer_nothing", "map_score_layer_perfect",
+                 "compensated_file")
+DELAY_SOURCES = ("fam", "response")
 _TASK_ORDER = ("A", "B", "C")
 
 
@@ -91,37 +120,67 @@ def compensated_intensity(t, intensity, delay_s):
     return out
 
 
+def drawn_intensity(arrays, metadata):
+    """The intensity a session's map is drawn from (DESIGN.md section 3): the logged one at
+    ``t + delay_compensation_s``, divided by ``gain_compensation``, clipped to [0, 1]."""
+    shifted = compensated_intensity(arrays["t"], arrays["intensity"],
+                                    float(metadata.get("delay_compensation_s", 0.0) or 0.0))
+    g = gain_compensation(metadata)
+    if g == 1.0:
+        return shifted
+    return np.where(np.isfinite(shifted), np.clip(shifted / g, 0.0, 1.0), np.nan)
+
+
 def rebuild_map(arrays, metadata, intensity=None):
-    """The map a session file must hold: its ``alpha_hat_deg`` paired with its intensity
-    at ``t + delay_compensation_s``, drawn with eqs. 2-4 on the file's grid and widths.
-    ``intensity`` overrides the (already shifted) intensity to draw."""
+    """The map a session file must hold: its ``alpha_hat_deg`` paired with `drawn_intensity`,
+    drawn with eqs. 2-4 on the file's grid and widths. ``intensity`` overrides what is drawn."""
     ar = np.asarray(arrays["ar_deg"], dtype=float)
     resolution = float(metadata.get("resolution_deg", ar[1] - ar[0] if len(ar) > 1 else 4.0))
     if intensity is None:
-        intensity = compensated_intensity(arrays["t"], arrays["intensity"],
-                                          float(metadata.get("delay_compensation_s", 0.0)))
+        intensity = drawn_intensity(arrays, metadata)
     m = DiscomfortMap.from_samples(arrays["alpha_hat_deg"], intensity, resolution,
                                    tuple(metadata.get("widths_deg", (60.0, 25.0, 25.0))))
     return m.values
 
 
-def compensate(session, delay_s, source="response_delay"):
-    """A full session (``arrays, metadata``) of ``session`` with its delay removed.
+def compensate(session, delay_s, source="response_delay", gain=1.0):
+    """A full session (``arrays, metadata``) of ``session`` with its delay (and, with ``gain``,
+    its gain) removed.
 
-    The logged samples are kept as they are; ``delay_compensation_s`` is set, and the map,
-    the intensity score and the map score are rebuilt from the intensity at ``t + delay``.
+    The logged samples are kept as they are; ``delay_compensation_s`` and
+    ``gain_compensation`` are set, and the map and every score are rebuilt from the intensity
+    at ``t + delay``, divided by ``gain`` (`drawn_intensity`).
     """
     arrays = {k: np.array(v, copy=True) for k, v in session.arrays.items()}
     metadata = json.loads(json.dumps(session.metadata))
     metadata["delay_compensation_s"] = float(delay_s)
+    metadata["gain_compensation"] = float(gain)
     metadata["compensation"] = {"source": source, "of": str(session.path),
-                                "delay_s": float(delay_s)}
-    shifted = compensated_intensity(arrays["t"], arrays["intensity"], delay_s)
-    arrays["map"] = rebuild_map(arrays, metadata, shifted)
+                                "delay_s": float(delay_s), "gain": float(gain)}
+    drawn = drawn_intensity(arrays, metadata)
+    arrays["map"] = rebuild_map(arrays, metadata, drawn)
     threshold = float(metadata.get("support_threshold", 0.01))
-    arrays["intensity_score"] = np.float64(intensity_score(arrays["reference_intensity"], shifted))
+    arrays["intensity_score"] = np.float64(intensity_score(arrays["reference_intensity"], drawn))
     arrays["map_score"] = np.float64(map_score(arrays["map"], arrays["reference_map"], threshold))
+    arrays["map_score_layer"] = np.float64(map_score_layer(arrays["map"], arrays["reference_map"],
+                                                           arrays["ar_deg"], threshold))
     return arrays, metadata
+
+
+def is_derived(metadata):
+    """A copy made by an analysis (delay- or gain-compensated), not a trial."""
+    return (float(metadata.get("delay_compensation_s", 0.0) or 0.0) != 0.0
+            or gain_compensation(metadata) != 1.0)
+
+
+def stored_layer_score(session):
+    """The file's own ``map_score_layer``; a /1 file has none (NaN), so it is computed from
+    the file's maps the way a /2 file stores it."""
+    v = float(session.arrays["map_score_layer"])
+    if math.isfinite(v) or not _has_reference(session):
+        return v
+    return map_score_layer(session.map, session.reference_map, session.ar_deg,
+                           float(session.metadata.get("support_threshold", 0.01)))
 
 
 def _has_reference(s):
@@ -177,7 +236,7 @@ def find_sessions(root, exclude=()):
 
 @dataclass
 class TrialResult:
-    """What the analysis found for one reference trial."""
+    """What the analysis found for one reference trial (the columns of ``delays.csv``)."""
 
     path: Path
     rel: str
@@ -188,13 +247,32 @@ class TrialResult:
     duration_s: float
     intensity_score: float
     map_score: float
+    map_score_layer: float
     delay_s: float
     fam_delay_s: float = float("nan")
     fam_gain: float = float("nan")
     delay_compensation_s: float = float("nan")
     intensity_score_compensated: float = float("nan")
     map_score_compensated: float = float("nan")
+    map_score_layer_compensated: float = float("nan")
+    intensity_score_gain_corrected: float = float("nan")
     map_score_gain_corrected: float = float("nan")
+    map_score_layer_gain_corrected: float = float("nan")
+    location_error_deg: float = float("nan")
+    location_error_compensated_deg: float = float("nan")
+    centroid_shift_deg: float = float("nan")
+    centroid_shift_compensated_deg: float = float("nan")
+    abs_centroid_shift_deg: float = float("nan")
+    abs_centroid_shift_compensated_deg: float = float("nan")
+    n_crossings: int = 0
+    n_missed: int = 0
+    n_missed_compensated: int = 0
+    intensity_score_nothing: float = float("nan")
+    intensity_score_perfect: float = float("nan")
+    map_score_nothing: float = float("nan")
+    map_score_perfect: float = float("nan")
+    map_score_layer_nothing: float = float("nan")
+    map_score_layer_perfect: float = float("nan")
     compensated_file: str = ""
 
 
@@ -490,14 +568,14 @@ def _selected(path, selectors):
     return any(sel in name or sel == str(path) for sel in selectors)
 
 
-def analyze(directory, out, fig4=None, delay_source="response", stream=None):
+def analyze(directory, out, fig4=None, delay_source="fam", stream=None):
     """Analyse every session under ``directory`` into the report folder ``out``.
 
     ``fig4``: None (no Fig. 4), [] (one per reference trial) or file-name fragments
-    selecting trials. ``delay_source``: ``"response"`` (each trial's own
-    `metrics.response_delay`) or ``"fam"`` (the participant's familiarisation delay; the
-    trial's own where a participant has none). Returns a `Report`; broken files are named
-    on ``stream`` (stderr), one line each.
+    selecting trials. ``delay_source``: ``"fam"`` (the participant's familiarisation delay;
+    a participant without one is not compensated) or ``"response"`` (each trial's own
+    `metrics.response_delay`, fitted on the trial itself). Returns a `Report`; broken files
+    are named on ``stream`` (stderr), one line each.
     """
     err = stream or sys.stderr
     directory = Path(directory)
@@ -519,7 +597,7 @@ def analyze(directory, out, fig4=None, delay_source="response", stream=None):
             report.skipped.append((path, str(e)))
             print(f"analyze: skipped {e}", file=err)
             continue
-        if float(s.metadata.get("delay_compensation_s", 0.0) or 0.0) != 0.0:
+        if is_derived(s.metadata):
             report.derived.append(path)   # a compensated copy from an earlier report
             continue
         sessions.append(s)
@@ -535,53 +613,13 @@ def analyze(directory, out, fig4=None, delay_source="response", stream=None):
             groups.setdefault(str(s.metadata.get("task")), []).append(s)
         else:
             report.other.append(s.path)
-    comp_dir = out / "compensated"
     for label in sorted(groups, key=_task_key):
         for s in groups[label]:
-            try:
-                rel = s.path.resolve().relative_to(directory.resolve()).as_posix()
-            except ValueError:      # reached through a symbolic link from outside
-                rel = s.path.name
-            pid = str(s.metadata.get("participant"))
-            t = s.t
-            delay = response_delay(t, s.reference_intensity, s.intensity)
-            fd, fg = fam.get(pid, (float("nan"), float("nan")))
-            r = TrialResult(s.path, rel, pid, label, int(s.metadata.get("run", 0)), s.n_samples,
-                            float(t[-1] - t[0]) if len(t) else 0.0, float(s.intensity_score),
-                            float(s.map_score), delay, fd, fg)
-            use, source = (fd, "familiarisation") if delay_source == "fam" and math.isfinite(fd) else (delay, "response_delay")
-            if math.isfinite(use):
-                arrays, metadata = compensate(s, use, source)
-                target = comp_dir / rel
-                target.parent.mkdir(parents=True, exist_ok=True)
-                write_session(target, arrays, metadata, overwrite=True)
-                r.delay_compensation_s = use
-                r.intensity_score_compensated = float(arrays["intensity_score"])
-                r.map_score_compensated = float(arrays["map_score"])
-                r.compensated_file = target.relative_to(out).as_posix()
-                if math.isfinite(fg) and fg > 0:
-                    shifted = compensated_intensity(t, s.intensity, use)
-                    corrected = np.where(np.isfinite(shifted), np.clip(shifted / fg, 0.0, 1.0), np.nan)
-                    m = rebuild_map(s.arrays, s.metadata, corrected)
-                    r.map_score_gain_corrected = map_score(
-                        m, s.reference_map, float(s.metadata.get("support_threshold", 0.01)))
-            report.trials.append(r)
-
+            report.trials.append(_analyse_trial(s, directory, out, fam, delay_source))
     for label in sorted(groups, key=_task_key):
-        rs = [r for r in report.trials if r.task == label]
-        im, isd = mean_std([r.intensity_score for r in rs])
-        mm, msd = mean_std([r.map_score for r in rs])
-        cm, csd = mean_std([r.map_score_compensated for r in rs])
-        ci, _ = mean_std([r.intensity_score_compensated for r in rs])
-        gm, gsd = mean_std([r.map_score_gain_corrected for r in rs])
-        report.table.append({"task": label, "n_trials": len(rs), "intensity_score_mean": im,
-                             "intensity_score_std": isd, "map_score_mean": mm, "map_score_std": msd,
-                             "delay_s_mean": mean_std([r.delay_s for r in rs])[0],
-                             "map_score_compensated_mean": cm, "map_score_compensated_std": csd,
-                             "intensity_score_compensated_mean": ci,
-                             "map_score_gain_corrected_mean": gm, "map_score_gain_corrected_std": gsd})
+        report.table.append(_table_row(label, [r for r in report.trials if r.task == label]))
 
-    columns = TABLE1_COLUMNS + TABLE1_EXTRA
+    columns = TABLE1_COLUMNS + TABLE1_READINGS + TABLE1_EXTRA
     report.files.append(_write_csv(out / "table1.csv", columns, report.table))
     md = _md_table(columns, report.table)
     report.files.append(_atomic_bytes(out / "table1.md", md.encode("utf-8")))
@@ -600,6 +638,89 @@ def analyze(directory, out, fig4=None, delay_source="response", stream=None):
     return report
 
 
+def _analyse_trial(s, directory, out, fam, delay_source):
+    """One reference trial: its stored scores, floor and ceiling, location, and the
+    compensated copies (written under ``out``)."""
+    try:
+        rel = s.path.resolve().relative_to(directory.resolve()).as_posix()
+    except ValueError:      # reached through a symbolic link from outside
+        rel = s.path.name
+    pid = str(s.metadata.get("participant"))
+    t, alpha, ref_i = s.t, s.alpha_hat_deg, s.reference_intensity
+    threshold = float(s.metadata.get("support_threshold", 0.01))
+    fd, fg = fam.get(pid, (math.nan, math.nan))
+    r = TrialResult(s.path, rel, pid, str(s.metadata.get("task")), int(s.metadata.get("run", 0)),
+                    s.n_samples, float(t[-1] - t[0]) if len(t) else 0.0, float(s.intensity_score),
+                    float(s.map_score), stored_layer_score(s),
+                    response_delay(t, ref_i, s.intensity), fd, fg)
+    ar = s.ar_deg
+    resolution = float(s.metadata.get("resolution_deg", ar[1] - ar[0] if len(ar) > 1 else 4.0))
+    b = baselines(alpha, ref_i, s.reference_map, resolution,
+                  tuple(s.metadata.get("widths_deg", (60.0, 25.0, 25.0))), threshold)
+    for k, v in b.items():
+        setattr(r, k, v)
+    raw = location_shifts(alpha, ref_i, s.intensity)
+    r.location_error_deg = raw["location_error_deg"]
+    r.centroid_shift_deg = raw["centroid_shift_deg"]
+    r.abs_centroid_shift_deg = raw["abs_centroid_shift_deg"]
+    r.n_crossings, r.n_missed = raw["n_crossings"], raw["n_missed"]
+    if delay_source == "fam":
+        use, source = fd, "familiarisation"
+    else:
+        use, source = r.delay_s, "response_delay"
+    if not math.isfinite(use):
+        return r                    # not compensated (no familiarisation delay)
+    arrays, metadata = compensate(s, use, source)
+    target = out / "compensated" / rel
+    target.parent.mkdir(parents=True, exist_ok=True)
+    write_session(target, arrays, metadata, overwrite=True)
+    r.delay_compensation_s = use
+    r.intensity_score_compensated = float(arrays["intensity_score"])
+    r.map_score_compensated = float(arrays["map_score"])
+    r.map_score_layer_compensated = float(arrays["map_score_layer"])
+    r.compensated_file = target.relative_to(out).as_posix()
+    shifted = compensated_intensity(t, s.intensity, use)
+    comp = location_shifts(alpha, ref_i, shifted)       # gain-invariant: once for both copies
+    r.location_error_compensated_deg = comp["location_error_deg"]
+    r.centroid_shift_compensated_deg = comp["centroid_shift_deg"]
+    r.abs_centroid_shift_compensated_deg = comp["abs_centroid_shift_deg"]
+    r.n_missed_compensated = comp["n_missed"]
+    if math.isfinite(fg) and fg > 0:
+        arrays, metadata = compensate(s, use, source, gain=fg)
+        target = out / "gain_compensated" / rel
+        target.parent.mkdir(parents=True, exist_ok=True)
+        write_session(target, arrays, metadata, overwrite=True)
+        r.intensity_score_gain_corrected = float(arrays["intensity_score"])
+        r.map_score_gain_corrected = float(arrays["map_score"])
+        r.map_score_layer_gain_corrected = float(arrays["map_score_layer"])
+    return r
+
+
+def _table_row(label, rs):
+    """Table I's row of one task: means (and sample sd) over its trials."""
+    def mean(key):
+        return mean_std([getattr(r, key) for r in rs])[0]
+
+    row = {"task": label, "n_trials": len(rs)}
+    for key in ("intensity_score", "map_score", "map_score_compensated", "map_score_layer",
+                "map_score_gain_corrected"):
+        row[f"{key}_mean"], row[f"{key}_std"] = mean_std([getattr(r, key) for r in rs])
+    row["delay_s_mean"] = mean("delay_s")
+    for key in ("intensity_score_nothing", "intensity_score_perfect", "map_score_nothing",
+                "map_score_perfect", "map_score_layer_nothing", "map_score_layer_perfect"):
+        row[key] = mean(key)
+    for key in ("location_error", "centroid_shift", "abs_centroid_shift"):
+        row[f"{key}_deg_mean"] = mean(f"{key}_deg")
+        row[f"{key}_compensated_deg_mean"] = mean(f"{key}_compensated_deg")
+    for key in ("intensity_score_compensated", "map_score_layer_compensated",
+                "intensity_score_gain_corrected", "map_score_layer_gain_corrected"):
+        row[f"{key}_mean"] = mean(key)
+    for key in ("n_crossings", "n_missed", "n_missed_compensated"):
+        row[key] = int(sum(getattr(r, key) for r in rs))
+    row["n_not_compensated"] = int(sum(not math.isfinite(r.delay_compensation_s) for r in rs))
+    return row
+
+
 def _write_report_md(report, table_md, delay_source):
     lines = ["# Study report", "",
              f"{report.n_valid} valid session file(s): {len(report.trials)} trial(s) with a reference, "
@@ -609,31 +730,69 @@ def _write_report_md(report, table_md, delay_source):
         lines += [f"- {reason}" for _, reason in report.skipped]
     if report.derived:
         lines += ["", f"Ignored {len(report.derived)} delay-compensated copy(ies) found in the folder."]
-    lines += ["", "## Table I", "", "Mean and sample standard deviation (ddof = 1) over trials of the "
-              "scores stored in the files (RMSE, lower is better); `delay_s_mean`: "
-              "`metrics.response_delay`; `*_compensated`: the delay-compensated copies "
-              f"(delay source: {delay_source}); `map_score_gain_corrected`: the compensated input "
-              "also divided by the participant's familiarisation gain (clipped to 1).", "", table_md]
-    rows = [r for r in report.table if math.isfinite(r["map_score_mean"])]
-    if rows:
-        lines += ["## Delay compensation and gain correction", ""]
-        for r in rows:
-            def pct(a, b):
-                return "n/a" if not (math.isfinite(a) and math.isfinite(b) and b > 0) else f"{100 * (1 - a / b):+.0f} %"
-            lines.append(f"- {r['task']}: map score {r['map_score_mean']:.3f} raw, "
-                         f"{r['map_score_compensated_mean']:.3f} delay-compensated "
-                         f"({pct(r['map_score_compensated_mean'], r['map_score_mean'])} lower), "
-                         f"{r['map_score_gain_corrected_mean']:.3f} with the gain corrected too "
-                         f"({pct(r['map_score_gain_corrected_mean'], r['map_score_mean'])}); intensity score "
-                         f"{r['intensity_score_mean']:.3f} raw, {r['intensity_score_compensated_mean']:.3f} compensated "
-                         f"({pct(r['intensity_score_compensated_mean'], r['intensity_score_mean'])}).")
-        lines.append("")
-    lines += ["## Files", "", "- `table1.csv`, `table1.md`: the table above",
-              "- `delays.csv`: per-trial response delay, familiarisation delay and gain, raw and compensated scores",
+    f3 = lambda v: "n/a" if v is None or not math.isfinite(float(v)) else f"{float(v):.3f}"  # noqa: E731
+    lines += ["", "## Table I with each score's floor and ceiling", "",
+              "Mean ± sample sd (ddof = 1) over trials of the scores stored in the files (RMSE, lower "
+              "is better). Beside each, what the same paths give when nothing is pressed (i = 0) and "
+              "for a perfect participant (i = i_ref, no delay): a score can only be read against "
+              "that range. *Map (3-D)* is over the whole grid where either map exceeds the support "
+              "threshold; *map (layer)* is the PE x SE layer at AR = 0 (DESIGN.md section 5).", "",
+              "| task | n | intensity | nothing / perfect | map (3-D) | nothing / perfect | "
+              "map (layer) | nothing / perfect | delay (s) |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    for r in report.table:
+        lines.append(
+            f"| {r['task']} | {r['n_trials']} | {f3(r['intensity_score_mean'])} ± {f3(r['intensity_score_std'])} | "
+            f"{f3(r['intensity_score_nothing'])} / {f3(r['intensity_score_perfect'])} | "
+            f"{f3(r['map_score_mean'])} ± {f3(r['map_score_std'])} | "
+            f"{f3(r['map_score_nothing'])} / {f3(r['map_score_perfect'])} | "
+            f"{f3(r['map_score_layer_mean'])} ± {f3(r['map_score_layer_std'])} | "
+            f"{f3(r['map_score_layer_nothing'])} / {f3(r['map_score_layer_perfect'])} | "
+            f"{f3(r['delay_s_mean'])} |")
+    source = ("each participant's familiarisation delay" if delay_source == "fam"
+              else "each trial's own response delay (fitted on the trial it corrects)")
+    lines += ["", "## Where discomfort is drawn, and delay compensation", "",
+              f"Compensation removes {source}. Along the path's arc length in PE-SE, per crossing of "
+              "a reference region: the leading-edge shift (drawn minus reference, where each first "
+              "reaches half its own peak) and the centroid shift; positive = drawn late. Per trial the "
+              "median over crossings, here the mean over trials (deg). Gain-invariant.", "",
+              "| task | location error raw -> compensated | cut | |centroid shift| raw -> compensated | "
+              "cut | centroid shift (signed) raw -> compensated | crossings (missed raw / compensated) |",
+              "|---|---|---|---|---|---|---|"]
+
+    def pct(a, b):
+        ok = all(isinstance(v, (int, float)) and math.isfinite(v) for v in (a, b)) and b > 0
+        return f"{100 * (1 - a / b):.0f} %" if ok else "n/a"
+
+    for r in report.table:
+        lines.append(
+            f"| {r['task']} | {f3(r['location_error_deg_mean'])} -> {f3(r['location_error_compensated_deg_mean'])} | "
+            f"{pct(r['location_error_compensated_deg_mean'], r['location_error_deg_mean'])} | "
+            f"{f3(r['abs_centroid_shift_deg_mean'])} -> {f3(r['abs_centroid_shift_compensated_deg_mean'])} | "
+            f"{pct(r['abs_centroid_shift_compensated_deg_mean'], r['abs_centroid_shift_deg_mean'])} | "
+            f"{f3(r['centroid_shift_deg_mean'])} -> {f3(r['centroid_shift_compensated_deg_mean'])} | "
+            f"{r['n_crossings']} ({r['n_missed']} / {r['n_missed_compensated']}) |")
+    lines += ["", "Scores of the compensated copies (delay removed; then the familiarisation gain divided "
+              "out too):", "",
+              "| task | intensity raw / delay / + gain | map (3-D) raw / delay / + gain | "
+              "map (layer) raw / delay / + gain | not compensated |", "|---|---|---|---|---|"]
+    for r in report.table:
+        lines.append(
+            f"| {r['task']} | {f3(r['intensity_score_mean'])} / {f3(r['intensity_score_compensated_mean'])} / "
+            f"{f3(r['intensity_score_gain_corrected_mean'])} | {f3(r['map_score_mean'])} / "
+            f"{f3(r['map_score_compensated_mean'])} / {f3(r['map_score_gain_corrected_mean'])} | "
+            f"{f3(r['map_score_layer_mean'])} / {f3(r['map_score_layer_compensated_mean'])} / "
+            f"{f3(r['map_score_layer_gain_corrected_mean'])} | {r['n_not_compensated']} |")
+    lines += ["", "## All columns (table1.csv)", "", table_md]
+    lines += ["## Files", "", "- `table1.csv`, `table1.md`: the table above, every column",
+              "- `delays.csv`: per trial: response delay, familiarisation delay and gain, raw and "
+              "compensated scores and locations, floor and ceiling",
               "- `fig6.png`/`.pdf`: average drawn maps (maximum over AR) above the reference maps, the path and its numbered phases",
               "- `fig7.png`/`.pdf`: input and reference intensity over normalised time (mean ± 1 sd)",
               "- `compensated/`: each trial as a full session file with its delay removed "
-              "(`delay_compensation_s` in its metadata; map and scores rebuilt)", ""]
+              "(`delay_compensation_s` in its metadata; map and scores rebuilt)",
+              "- `gain_compensated/`: the same with the familiarisation gain divided out too "
+              "(`gain_compensation`)", ""]
     return _atomic_bytes(report.out / "report.md", "\n".join(lines).encode("utf-8"))
 
 
@@ -644,7 +803,7 @@ def run_analyze(args, stream=None):
     err = stream or sys.stderr
     wall0 = time.perf_counter()
     report = analyze(args.dir, args.out, fig4=getattr(args, "fig4", None),
-                     delay_source=getattr(args, "delay_source", None) or "response", stream=err)
+                     delay_source=getattr(args, "delay_source", None) or "fam", stream=err)
     if report.n_valid == 0:
         what = f" ({len(report.skipped)} broken file(s) skipped)" if report.skipped else ""
         print(f"bullet-therapy analyze: no valid session file under {args.dir}{what}", file=err)

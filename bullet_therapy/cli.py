@@ -132,9 +132,11 @@ def build_parser():
     p.add_argument("--fig4", nargs="*", default=None, metavar="FILE",
                    help="also a Fig. 4-style figure per trial: all trials, or those whose file name "
                         "contains one of the given parts")
-    p.add_argument("--delay-source", choices=("response", "fam"), default="response",
-                   help="delay to compensate: each trial's own response delay, or the participant's "
-                        "from their familiarisation file. Default: response")
+    p.add_argument("--delay-source", choices=("fam", "response"), default="fam",
+                   help="delay to compensate: the participant's from their familiarisation file "
+                        "(measured on another trial; a participant without one is not compensated), "
+                        "or each trial's own response delay (fitted on the trial it corrects). "
+                        "Default: fam")
 
     p = sub.add_parser("replay", help="play a recorded trial back in the GUI",
                        description="Play a recorded trial back: the map growing, the trail, the input.")

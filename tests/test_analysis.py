@@ -154,8 +154,15 @@ def test_table1_is_the_mean_of_the_files_own_scores(synthetic_study, tmp_path, c
         assert float(r["map_score_compensated_mean"]) == pytest.approx(m, rel=1e-5)
         assert float(r["map_score_compensated_std"]) == pytest.approx(sd, rel=1e-5)
         assert m < float(r["map_score_mean"])
-        for c, d in zip(copies, delays):
-            assert c.metadata["delay_compensation_s"] == pytest.approx(d)
+        # The default delay source is the participant's familiarisation, never the trial's own.
+        fam_delay = {"01": 0.6, "02": 1.2}
+        for c, s in zip(copies, sessions):
+            assert c.metadata["delay_compensation_s"] == fam_delay[s.metadata["participant"]]
+            assert c.metadata["gain_compensation"] == 1.0
+        gained = [read_session(out / "gain_compensated" / f.relative_to(synthetic_study)) for f in files]
+        for c in gained:
+            assert c.metadata["gain_compensation"] == 0.8
+            np.testing.assert_allclose(c.map, rebuild_map(c.arrays, c.metadata), atol=1e-12)
     assert not list(synthetic_study.rglob("*compensated*"))
     md = (out / "table1.md").read_text()
     assert md.startswith("| task | n_trials |") and "| A | 4 |" in md
@@ -168,6 +175,12 @@ def test_table1_is_the_mean_of_the_files_own_scores(synthetic_study, tmp_path, c
         for ext in ("png", "pdf"):
             assert (out / f"{stem}.{ext}").stat().st_size > 1000
     assert "Table I" in (out / "report.md").read_text()
+
+
+def test_the_trials_own_delay_on_request(synthetic_study, tmp_path):
+    report = analyze(synthetic_study, tmp_path / "report", delay_source="response")
+    for r in report.trials:
+        assert r.delay_compensation_s == r.delay_s
 
 
 def test_familiarisation_delay_and_gain_correction(synthetic_study, tmp_path):
@@ -219,7 +232,7 @@ def test_a_report_inside_the_study_folder_is_not_read_back(synthetic_study, tmp_
     first = analyze(root, root / "report1")
     second = analyze(root, root / "report2")     # report1's compensated copies are not trials
     assert len(second.trials) == len(first.trials) == 8
-    assert len(second.derived) == 8
+    assert len(second.derived) == 16     # compensated/ and gain_compensated/
 
 
 def test_export_csv_round_trips_the_samples(tmp_path, capsys):
