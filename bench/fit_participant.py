@@ -44,9 +44,9 @@ TARGET_DELAY_S = 1.4         # paper Sec. III-E, "around 1.4 seconds"
 START = (0.6, 0.45)          # (gain, anticipation) medians the iteration starts from
 TOL = np.array([5e-4, 5e-3])  # |intensity score - 0.24|, |delay - 1.4 s|
 #: The plausible range of each median, declared before fitting: the paper's participants
-#: "consistently underestimated" yet pressed visibly (Fig. 7), so 0.35 <= gain <= 0.95, the
-#: range `Population` allows any one participant; anticipation 0 (none) to 1 (a full
-#: linear extrapolation of the last change).
+#: "consistently underestimated" yet pressed clearly (Fig. 7), so 0.35 <= median gain <= 0.95
+#: (the range the model allowed any one participant before this fit); anticipation 0 (none)
+#: to 1 (a full linear extrapolation of the last change).
 BOUNDS = ((0.35, 0.95), (0.0, 1.0))
 MAX_STEP = np.array([0.1, 0.3])
 DIGITS = 3                   # the printed (and the code's default) precision

@@ -756,7 +756,7 @@ def _write_report_md(report, table_md, delay_source):
               "a reference region: the leading-edge shift (drawn minus reference, where each first "
               "reaches half its own peak) and the centroid shift; positive = drawn late. Per trial the "
               "median over crossings, here the mean over trials (deg). Gain-invariant.", "",
-              "| task | location error raw -> compensated | cut | |centroid shift| raw -> compensated | "
+              "| task | location error raw -> compensated | cut | abs. centroid shift raw -> compensated | "
               "cut | centroid shift (signed) raw -> compensated | crossings (missed raw / compensated) |",
               "|---|---|---|---|---|---|---|"]
 

@@ -159,7 +159,8 @@ def run_trial(args):
     elif loop.ended:
         ending = f"  ended: {loop.ended}"
     print(f"{path}  duration {sim_s:.1f} s  intensity_score {float(arrays['intensity_score']):.3f}  "
-          f"map_score {float(arrays['map_score']):.3f}  real-time factor {sim_s / max(wall, 1e-9):.1f}x"
+          f"map_score {float(arrays['map_score']):.3f}  map_score_layer {float(arrays['map_score_layer']):.3f}  "
+          f"real-time factor {sim_s / max(wall, 1e-9):.1f}x"
           f"{ending}")
     if loop.stopped:
         reason = next((e["detail"] for e in loop.events if e["kind"] == "protective_stop"), "")

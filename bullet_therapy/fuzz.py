@@ -95,7 +95,9 @@ def fuzz_serial(cases, seed=0):
 # -- task files -------------------------------------------------------------------------
 
 _GOOD_TASK = {"name": "fz", "start_deg": [0, 0, 90], "waypoints_deg": [[0, 10, 90], [0, 20, 100]],
-              "speed_deg_s": 3.0, "clouds": [{"center_deg": [0, 10, 90], "intensity": 0.5}]}
+              "speed_deg_s": 3.0, "clouds": [{"center_deg": [0, 10, 90], "intensity": 0.5},
+                                             {"center_deg": [0, 20, 95], "intensity": 0.8,
+                                              "sigma_deg": [15, 6.25, 6.25]}]}
 
 _JUNK = [None, True, -1, 0, 1e308, float("nan"), "x", [], {}, [1, 2], [0, 200, 90], [[0, 0]],
          {"min": [0, 0, 0]}, [{"center_deg": [0, 0], "intensity": 2}], -1e9, "A"]
@@ -116,6 +118,12 @@ def fuzz_tasks(cases, seed=0):
                 data.pop(key, None)
             elif r < 0.8:
                 data[key] = copy.deepcopy(rng.choice(_JUNK))
+            elif key == "clouds" and isinstance(data.get(key), list) and data[key] \
+                    and isinstance(data[key][-1], dict) and rng.random() < 0.5:
+                # one field of a cloud: its centre, intensity or own widths
+                field = rng.choice(["center_deg", "intensity", "sigma_deg"])
+                data[key][-1][field] = copy.deepcopy(rng.choice(
+                    _JUNK + [[rng.uniform(-300, 300) for _ in range(3)]]))
             elif key in data and isinstance(data[key], list) and data[key]:
                 inner = data[key]
                 i = rng.randrange(len(inner))

@@ -63,7 +63,7 @@ class ParticipantModel:
 
     reaction_s: float = 0.25
     gain: float = 0.35
-    anticipation: float = 0.576
+    anticipation: float = 0.635
     weber: float = 0.05
     detect_level: float = 0.15
     motor_tau_s: float = 0.15
@@ -125,8 +125,8 @@ class Population:
     # gain and anticipation: the two free parameters, their medians fitted on task A only
     # (bench/fit_participant.py prints them; a test checks these equal its output).
     reaction_s: tuple = (0.25, 0.25, 0.12, 0.6)
-    gain: tuple = (0.35, 0.06, 0.35, 0.95)
-    anticipation: tuple = (0.576, 0.15, 0.0, 1.0)
+    gain: tuple = (0.35, 0.06, 0.1, 0.95)
+    anticipation: tuple = (0.635, 0.15, 0.0, 1.0)
     weber: tuple = (0.05, 0.015, 0.02, 0.12)
     motor_tau_s: tuple = (0.15, 0.25, 0.06, 0.4)
     noise_sd: tuple = (0.04, 0.3, 0.01, 0.1)

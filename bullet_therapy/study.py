@@ -278,6 +278,7 @@ def _run_one(spec, job):
              "n_samples": int(len(arrays["t"])),
              "intensity_score": _finite_or_none(arrays["intensity_score"]),
              "map_score": _finite_or_none(arrays["map_score"]),
+             "map_score_layer": _finite_or_none(arrays["map_score_layer"]),
              "delay_s": _finite_or_none(response_delay(arrays["t"], arrays["reference_intensity"],
                                                        arrays["intensity"])) if has_ref else None}
     if "familiarisation" in metadata:

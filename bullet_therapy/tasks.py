@@ -356,6 +356,18 @@ class Task:
             self._reference = (key, m)
         return self._reference[1]
 
+    def cloud_field(self, alpha_deg, widths_deg=WIDTHS_DEG):
+        """The reference clouds evaluated exactly at ``alpha_deg`` ((3,) or (N, 3)), off the grid:
+        what `reference_intensity` interpolates; the two differ by the grid's interpolation."""
+        a = np.asarray(alpha_deg, dtype=float)
+        out = np.zeros(a.shape[:-1])
+        for c in self.clouds:
+            sig = (np.asarray(c.sigma_deg) if c.sigma_deg is not None
+                   else c.intensity * np.asarray(widths_deg, dtype=float) / 4.0)
+            z = (a - np.asarray(c.center_deg)) / sig
+            out = np.maximum(out, c.intensity * np.exp(-0.5 * np.sum(z * z, axis=-1)))
+        return out[()]
+
     def reference_intensity(self, alpha_deg, resolution_deg=4.0, widths_deg=WIDTHS_DEG):
         """i_ref(alpha): trilinear interpolation at alpha (deg) of `reference_map` on the same
         grid and widths, i.e. of the very map a session saves as ``reference_map``.

@@ -179,7 +179,7 @@ def test_a_faulted_input_holds_the_robot_until_it_is_back():
 
 def test_headless_discomfort_hold_timeout_ends_saved_exit_0(tmp_path):
     r = subprocess.run([sys.executable, str(ROOT / "run_app.py"), "trial", "--headless", "--task", "A",
-                        "--discomfort-stop", "0.3", "--hold-timeout", "2", "--audio", "none",
+                        "--discomfort-stop", "0.15", "--hold-timeout", "2", "--audio", "none",
                         "--out", str(tmp_path)], capture_output=True, text=True, timeout=300, cwd=ROOT)
     assert r.returncode == 0, r.stderr
     assert "hold_timeout" in r.stdout

@@ -59,7 +59,8 @@ def test_study_writes_bids_files_and_a_manifest(study):
             assert s.metadata["study"]["participant_index"] == k
             assert entry["intensity_score"] == pytest.approx(float(s.intensity_score))
     fam = read_session(out / "sub-01/sub-01_task-fam_run-1.npz").metadata["familiarisation"]
-    assert 0.3 < fam["gain"] < 1.0 and 0.5 < fam["delay_s"] < 3.0
+    # the familiarisation measures participant 1's own gain (times the day's jitter)
+    assert abs(fam["gain"] - Cohort(7).model(1).gain) < 0.1 and 0.5 < fam["delay_s"] < 3.0
 
 
 def test_study_then_analyze_end_to_end(study, tmp_path):

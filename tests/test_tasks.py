@@ -124,12 +124,14 @@ def _dip(x):
     return float(np.max(np.minimum(before, after) - x)) if len(x) else 0.0
 
 
-def _exact_field(task, alpha):
-    out = np.zeros(len(alpha))
-    for c in task.clouds:
-        sig = np.array(c.sigma_deg) if c.sigma_deg is not None else c.intensity * np.array([15, 6.25, 6.25])
-        out = np.maximum(out, c.intensity * np.exp(-0.5 * np.sum(((alpha - c.center_deg) / sig) ** 2, axis=1)))
-    return out
+def test_cloud_field_is_the_clouds_evaluated_by_hand():
+    task = load_task("B")
+    pt = np.array([0.0, 33.0, 92.0])
+    by_hand = max(c.intensity * np.exp(-0.5 * np.sum(((pt - c.center_deg) / np.array(c.sigma_deg)) ** 2))
+                  for c in task.clouds)
+    assert task.cloud_field(pt) == pytest.approx(by_hand, rel=1e-12)
+    default = Task("t", [0, 0, 90], [[0, 60, 90]], 3.0, [Cloud((0.0, 30.0, 90.0), 0.8)])
+    assert default.cloud_field([0.0, 35.0, 90.0]) == pytest.approx(0.8 * np.exp(-0.5 * (5 / 5.0) ** 2))
 
 
 @pytest.mark.parametrize("name", ["A", "B", "C"])
@@ -138,7 +140,7 @@ def test_default_references_have_no_ripple_along_the_path(name):
     along the path has no dip deeper than 0.02 that the region's own shape does not have."""
     task = load_task(name)
     alpha = task.alpha_ref(np.arange(0.0, task.path_duration_s, 0.01))
-    exact = _exact_field(task, alpha)
+    exact = task.cloud_field(alpha)
     heard = task.reference_intensity(alpha)
     m = np.concatenate([[False], exact > 0.3, [False]]).astype(int)
     starts, ends = np.flatnonzero(np.diff(m) == 1), np.flatnonzero(np.diff(m) == -1)
