@@ -177,6 +177,34 @@ def test_table1_is_the_mean_of_the_files_own_scores(synthetic_study, tmp_path, c
     assert "Table I" in (out / "report.md").read_text()
 
 
+def test_table1_columns_follow_design_section_5_and_locations_see_the_delay(synthetic_study, tmp_path):
+    from bullet_therapy.analysis import TABLE1_READINGS
+
+    out = tmp_path / "report"
+    analyze(synthetic_study, out)
+    head = list(read_csv(out / "table1.csv")[0])
+    assert head[: len(TABLE1_COLUMNS) + len(TABLE1_READINGS)] == list(TABLE1_COLUMNS) + list(TABLE1_READINGS)
+    assert TABLE1_READINGS == (
+        "map_score_layer_mean", "map_score_layer_std", "intensity_score_nothing",
+        "intensity_score_perfect", "map_score_nothing", "map_score_perfect",
+        "map_score_layer_nothing", "map_score_layer_perfect", "location_error_deg_mean",
+        "location_error_compensated_deg_mean", "centroid_shift_deg_mean",
+        "centroid_shift_compensated_deg_mean", "abs_centroid_shift_deg_mean",
+        "abs_centroid_shift_compensated_deg_mean")
+    # The synthetic path runs at 80 deg / 23.99 s; participant 01 pressed 0.6 + 0.1 run s late
+    # and their familiarisation says 0.6 s: compensation leaves 0.1 run s of arc.
+    speed = 80.0 / 23.99
+    rows = {r["file"]: r for r in read_csv(out / "delays.csv")}
+    for run in (1, 2):
+        r = rows[f"sub-01/sub-01_task-A_run-{run}.npz"]
+        assert float(r["location_error_deg"]) == pytest.approx(speed * (0.6 + 0.1 * run), abs=0.5)
+        assert float(r["centroid_shift_deg"]) == pytest.approx(speed * (0.6 + 0.1 * run), abs=0.5)
+        assert float(r["location_error_compensated_deg"]) == pytest.approx(speed * 0.1 * run, abs=0.5)
+        assert float(r["centroid_shift_compensated_deg"]) == pytest.approx(speed * 0.1 * run, abs=0.5)
+        # the perfect participant's map is closer to the reference than an empty one
+        assert float(r["map_score_perfect"]) < float(r["map_score_nothing"])
+
+
 def test_the_trials_own_delay_on_request(synthetic_study, tmp_path):
     report = analyze(synthetic_study, tmp_path / "report", delay_source="response")
     for r in report.trials:
