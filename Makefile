@@ -21,8 +21,10 @@ setup: $(STAMP)
 run: setup
 	$(PY) run_app.py
 
-# pytest exits 5 when it collects no test: not a failure of the code under test.
+# ruff first (zero findings, configured in pyproject.toml); pytest exits 5 when it collects
+# no test: not a failure of the code under test.
 test: setup
+	$(PY) -m ruff check .
 	$(PY) -m pytest; rc=$$?; if [ $$rc -eq 5 ]; then rc=0; fi; exit $$rc
 
 # The quick benchmarks; bench/bench_gui.py (needs an X server), bench_study.py and

@@ -84,11 +84,11 @@ def bench_task(seconds, out_dir):
 def make_app(argv):
     import tkinter as tk
 
-    from bullet_therapy.cli import build_parser
-    from gui.operator_window import OperatorApp
+    from bullet_therapy.cli import build_parser, spec_from_args
+    from bullet_therapy.gui.operator_window import OperatorApp
 
     args = build_parser().parse_args(["gui", *argv])
-    return OperatorApp(args, root=tk.Tk(className="bullet_therapy"))
+    return OperatorApp(spec_from_args(args), root=tk.Tk(className="bullet_therapy"), autostart=args.autostart)
 
 
 def run_trial(task, seconds, out_dir, camera=True):
@@ -100,14 +100,15 @@ def run_trial(task, seconds, out_dir, camera=True):
         sys.exit(f"bench_gui: the trial did not start: {app.last_error}")
     loop = app.loop
     flush_times = []
-    if hasattr(loop, "flush_journal"):
-        flush = loop.flush_journal
+    recorder = loop.recorder
+    if recorder is not None:
+        flush = recorder.flush
 
-        def timed_flush():
+        def timed_flush(lp):
             t0 = time.perf_counter()
-            flush()
+            flush(lp)
             flush_times.append(time.perf_counter() - t0)
-        loop.flush_journal = timed_flush
+        recorder.flush = timed_flush
     frames0, puts0, wall0 = app.frames.count, app.map_view.image_puts, time.perf_counter()
     app.pump(seconds + 5, until=lambda: loop.t >= seconds or loop.done)
     wall = time.perf_counter() - wall0

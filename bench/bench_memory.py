@@ -21,6 +21,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from bullet_therapy.inputs import SimInput  # noqa: E402
 from bullet_therapy.session import SessionConfig, TrialLoop  # noqa: E402
 from bullet_therapy.tasks import load_task  # noqa: E402
+from bullet_therapy.trial import JournalRecorder  # noqa: E402
 from bullet_therapy.world import TherapyWorld  # noqa: E402
 
 
@@ -39,7 +40,7 @@ def main(argv=None):
     with tempfile.TemporaryDirectory() as out:
         world = TherapyWorld(side="left")
         loop = TrialLoop(load_task("free"), world, SimInput(), SessionConfig(mode="compliant", duration_s=seconds),
-                         journal_dir=out)
+                         recorder=JournalRecorder(out))
         loop.begin()
         print(f"{'sim time':>10s} {'wall':>8s} {'RSS MB':>8s} {'log MB':>8s} {'journal MB':>11s}")
         t0 = time.perf_counter()
@@ -49,8 +50,9 @@ def main(argv=None):
             loop.advance(1000)
             if loop.t >= next_report:
                 log_mb = sum(v.nbytes for v in loop._log._data.values()) / 2 ** 20
-                j_mb = loop.journal.path.stat().st_size / 2 ** 20
-                print(f"{loop.t / 60:8.0f} min {time.perf_counter() - t0:7.0f}s {rss_mb():8.1f} {log_mb:8.1f} {j_mb:11.1f}",
+                j_mb = loop.recorder.path.stat().st_size / 2 ** 20
+                print(f"{loop.t / 60:8.0f} min {time.perf_counter() - t0:7.0f}s {rss_mb():8.1f} "
+                      f"{log_mb:8.1f} {j_mb:11.1f}",
                       flush=True)
                 next_report += 600
         world.close()

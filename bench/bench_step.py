@@ -41,7 +41,7 @@ def run_trial(w, ref, T, sample_every=10, mode="therapy"):
     a0, _ = ref(0.0)
     w.settle(a0)
     n = int(round(T / DT))
-    est, tru, refs, taus = [], [], [], []
+    est, tru, refs = [], [], []
     t0 = time.perf_counter()
     for k in range(n):
         a, v = ref(k * DT)
@@ -163,7 +163,8 @@ def main(argv=None):
     ap.add_argument("--side", default="both", choices=["left", "right", "both"])
     ap.add_argument("--seconds", type=float, default=30.0)
     ap.add_argument("--sensitivity", action="store_true")
-    ap.add_argument("--tasks", action="store_true", help="run the shipped tasks A-C on both arms through the session loop")
+    ap.add_argument("--tasks", action="store_true",
+                    help="run the shipped tasks A-C on both arms through the session loop")
     a = ap.parse_args(argv)
     sides = ["left", "right"] if a.side == "both" else [a.side]
     for side in sides:

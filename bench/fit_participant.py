@@ -64,18 +64,20 @@ def load_path(task, side="left"):
 
 def record(tasks=("A", "B", "C"), side="left"):
     """Run one real headless trial per task and keep its estimated path."""
-    from bullet_therapy.app import build_trial, trial_options
+    import tempfile
+
+    from bullet_therapy.trial import Trial, TrialSpec
 
     DATA.mkdir(parents=True, exist_ok=True)
     for name in tasks:
-        args = trial_options(task=name, side=side, audio="none", out=None)
-        loop = build_trial(args)
-        try:
-            loop.begin()
-            loop.run()
-        finally:
-            loop.world.close()
-        arrays, meta = loop.result()
+        with tempfile.TemporaryDirectory() as out:
+            trial = Trial.open(TrialSpec(task=name, side=side, audio="none", out=out))
+            try:
+                trial.begin()
+                trial.run()
+                arrays, meta = trial.loop.result()
+            finally:
+                trial.close()
         np.savez_compressed(path_file(name, side), t=arrays["t"], alpha_hat_deg=arrays["alpha_hat_deg"],
                             task_sha256=np.str_(meta["task_sha256"]))
         print(f"recorded {path_file(name, side).relative_to(ROOT)}: {len(arrays['t'])} samples", file=sys.stderr)

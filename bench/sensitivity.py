@@ -17,7 +17,6 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -57,7 +56,8 @@ def main():
         rows.append((name, k, m, b))
         bar.update(n + 1)
     bar.close()
-    print(f"Predicted Table I (10 x 5 cohort, seed 0, offline on the recorded paths; {time.perf_counter() - wall:.0f} s)")
+    print("Predicted Table I (10 x 5 cohort, seed 0, offline on the recorded paths; "
+          f"{time.perf_counter() - wall:.0f} s)")
     print("mean ± sd; [nothing pressed / perfect participant] on the same path; paper in ( )\n")
     print("| task | widths | intensity score | map score, 3-D | map score, layer AR = 0 | delay (s) |")
     print("|---|---|---|---|---|---|")

@@ -54,12 +54,13 @@ from pathlib import Path
 
 import numpy as np
 
-from .cli import EXIT_OK, EXIT_USAGE, UsageError
+from .errors import EXIT_OK, EXIT_USAGE, UsageError
 from .atomic import write_atomic
+from .compensation import compensated_intensity, drawn_intensity, gain_compensation, rebuild_map
 from .discomfort_map import DiscomfortMap
 from .metrics import (baselines, intensity_score, location_shifts, map_score, map_score_layer,
                       mean_std, response_delay)
-from .session_file import SessionFileError, gain_compensation, read_session, write_session
+from .session_file import SessionFileError, read_session, write_session
 
 __all__ = ["TABLE1_COLUMNS", "TrialResult", "Report", "compensated_intensity", "rebuild_map",
            "compensate", "find_sessions", "analyze", "run_analyze", "write_fig4",
@@ -98,50 +99,6 @@ _TASK_ORDER = ("A", "B", "C")
 
 
 # --------------------------------------------------------------------------- the core
-
-def compensated_intensity(t, intensity, delay_s):
-    """``intensity`` linearly interpolated at ``t + delay_s`` (NaN past the end, and next
-    to a NaN sample): what the participant meant at ``t`` if they answer ``delay_s`` late
-    (DESIGN.md section 3)."""
-    t = np.asarray(t, dtype=float)
-    x = np.asarray(intensity, dtype=float)
-    if t.shape != x.shape or t.ndim != 1:
-        raise ValueError("compensated_intensity: t and intensity must be 1-D of one length")
-    d = float(delay_s)
-    if not math.isfinite(d):
-        raise ValueError(f"compensated_intensity: delay_s must be finite, got {delay_s!r}")
-    if len(t) == 0:
-        return x.copy()
-    if d == 0.0:
-        return x.copy()
-    q = t + d
-    out = np.interp(q, t, x)       # NaN neighbours make NaN, as they should
-    out[(q > t[-1] + 1e-9) | (q < t[0] - 1e-9)] = np.nan
-    return out
-
-
-def drawn_intensity(arrays, metadata):
-    """The intensity a session's map is drawn from (DESIGN.md section 3): the logged one at
-    ``t + delay_compensation_s``, divided by ``gain_compensation``, clipped to [0, 1]."""
-    shifted = compensated_intensity(arrays["t"], arrays["intensity"],
-                                    float(metadata.get("delay_compensation_s", 0.0) or 0.0))
-    g = gain_compensation(metadata)
-    if g == 1.0:
-        return shifted
-    return np.where(np.isfinite(shifted), np.clip(shifted / g, 0.0, 1.0), np.nan)
-
-
-def rebuild_map(arrays, metadata, intensity=None):
-    """The map a session file must hold: its ``alpha_hat_deg`` paired with `drawn_intensity`,
-    drawn with eqs. 2-4 on the file's grid and widths. ``intensity`` overrides what is drawn."""
-    ar = np.asarray(arrays["ar_deg"], dtype=float)
-    resolution = float(metadata.get("resolution_deg", ar[1] - ar[0] if len(ar) > 1 else 4.0))
-    if intensity is None:
-        intensity = drawn_intensity(arrays, metadata)
-    m = DiscomfortMap.from_samples(arrays["alpha_hat_deg"], intensity, resolution,
-                                   tuple(metadata.get("widths_deg", (60.0, 25.0, 25.0))))
-    return m.values
-
 
 def compensate(session, delay_s, source="response_delay", gain=1.0):
     """A full session (``arrays, metadata``) of ``session`` with its delay (and, with ``gain``,
@@ -787,7 +744,8 @@ def _write_report_md(report, table_md, delay_source):
     lines += ["## Files", "", "- `table1.csv`, `table1.md`: the table above, every column",
               "- `delays.csv`: per trial: response delay, familiarisation delay and gain, raw and "
               "compensated scores and locations, floor and ceiling",
-              "- `fig6.png`/`.pdf`: average drawn maps (maximum over AR) above the reference maps, the path and its numbered phases",
+              "- `fig6.png`/`.pdf`: average drawn maps (maximum over AR) above the reference maps, "
+              "the path and its numbered phases",
               "- `fig7.png`/`.pdf`: input and reference intensity over normalised time (mean ± 1 sd)",
               "- `compensated/`: each trial as a full session file with its delay removed "
               "(`delay_compensation_s` in its metadata; map and scores rebuilt)",

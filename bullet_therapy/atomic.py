@@ -8,6 +8,20 @@ import tempfile
 from pathlib import Path
 
 
+def current_umask():
+    """The process's umask (reading it means setting it: set it straight back)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def honour_umask(fd):
+    """Give a file made by ``tempfile.mkstemp`` (always 0600) the mode an ordinary ``open``
+    would have given it, 0666 less the umask: study data is for colleagues to read too."""
+    with contextlib.suppress(OSError, AttributeError):   # Windows has no fchmod
+        os.fchmod(fd, 0o666 & ~current_umask())
+
+
 @contextlib.contextmanager
 def atomic_file(path, mode="wb", encoding=None):
     """Open a temporary file beside ``path`` for writing; on a clean exit it is flushed,
@@ -22,6 +36,7 @@ def atomic_file(path, mode="wb", encoding=None):
     """
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    honour_umask(fd)
     try:
         with os.fdopen(fd, mode, encoding=encoding) as f:
             yield f

@@ -38,7 +38,7 @@ Backends
   ahead of its onset by the measured start-up latency; it measures when each beep actually
   finished to report the jitter it gets.
 - ``wav``: renders the trial's track (sample 0 = session time 0) with
-  `beeps.render_track` / `beeps.write_wav` on `close` (or `WavSink.save`).
+  `beeps.render_track` / `write_wav` on `close` (or `WavSink.save`).
 - ``none``: the schedule still runs and is logged; nothing plays.
 
 A live backend plays in real time: give it a trial paced to the wall clock (the GUI,
@@ -65,13 +65,15 @@ import re
 import sys
 import threading
 import time
+import wave
 from collections import deque
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .beeps import BEEP_S, SAMPLE_RATE, beep_waveform, render_track, write_wav
+from .atomic import atomic_file
+from .beeps import BEEP_S, SAMPLE_RATE, _check_audio_args, beep_waveform, render_track
 from .errors import BadInput
 
 __all__ = [
@@ -94,6 +96,26 @@ SCHEDULING_MARGIN_S = 0.1
 
 _INSTALL_HINT = ('pip install "bullet-therapy[audio]" or pip install sounddevice, with '
                  "sudo apt-get install libportaudio2")
+
+
+def write_wav(path, track, sample_rate: int = SAMPLE_RATE) -> Path:
+    """Write an int16 mono track as a 16-bit PCM WAV file, atomically; returns the path.
+
+    The file appears complete or not at all: it is written beside its final name and moved
+    into place, so a crash never leaves a truncated WAV that players half-read.
+    """
+    path = Path(path)
+    sample_rate, _ = _check_audio_args(sample_rate, 1.0)
+    track = np.asarray(track)
+    if track.ndim != 1 or track.dtype != np.int16:
+        raise ValueError(f"{path}: track: expected a 1-D int16 array, got {track.dtype} {track.shape}")
+    with atomic_file(path, "wb") as f:
+        with wave.open(f, "wb") as w:
+            w.setnchannels(1)
+            w.setsampwidth(2)
+            w.setframerate(sample_rate)
+            w.writeframes(track.astype("<i2").tobytes())
+    return path
 
 
 def _check_volume(v) -> float:

@@ -19,12 +19,9 @@ Example
 from __future__ import annotations
 
 import math
-import wave
-from pathlib import Path
 
 import numpy as np
 
-from .atomic import atomic_file
 
 __all__ = [
     "TONE_HZ",
@@ -38,7 +35,6 @@ __all__ = [
     "schedule_onsets",
     "beep_waveform",
     "render_track",
-    "write_wav",
 ]
 
 TONE_HZ = 1000.0
@@ -232,23 +228,3 @@ def render_track(onsets, duration_s: float, sample_rate: int = SAMPLE_RATE,
         if lo < hi:
             track[lo:hi] += beep[lo - start : hi - start]
     return np.clip(track, -32768, 32767).astype(np.int16)
-
-
-def write_wav(path, track, sample_rate: int = SAMPLE_RATE) -> Path:
-    """Write an int16 mono track as a 16-bit PCM WAV file, atomically; returns the path.
-
-    The file appears complete or not at all: it is written beside its final name and moved
-    into place, so a crash never leaves a truncated WAV that players half-read.
-    """
-    path = Path(path)
-    sample_rate, _ = _check_audio_args(sample_rate, 1.0)
-    track = np.asarray(track)
-    if track.ndim != 1 or track.dtype != np.int16:
-        raise ValueError(f"{path}: track: expected a 1-D int16 array, got {track.dtype} {track.shape}")
-    with atomic_file(path, "wb") as f:
-        with wave.open(f, "wb") as w:
-            w.setnchannels(1)
-            w.setsampwidth(2)
-            w.setframerate(sample_rate)
-            w.writeframes(track.astype("<i2").tobytes())
-    return path

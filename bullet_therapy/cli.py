@@ -1,7 +1,9 @@
 """The command line (DESIGN.md section 7): ``bullet-therapy`` = ``python run_app.py``.
 
-Exit statuses: 0 done, 2 bad usage or bad input (one line on stderr, no traceback),
-3 a headless trial ended by a protective stop (data saved), 1 internal error.
+Exit statuses (`bullet_therapy.errors`): 0 done, 2 bad usage or bad input (one line on
+stderr, no traceback), 3 a headless trial ended by a protective stop (data saved), 4 the trial
+ran but its file could not be written, 130 / 143 ended by SIGINT / SIGTERM (data saved),
+1 internal error. Nothing imports this module: it is the top of the program.
 """
 
 from __future__ import annotations
@@ -11,15 +13,10 @@ import os
 import sys
 import traceback
 
-from .errors import BadInput
-
-EXIT_OK, EXIT_INTERNAL, EXIT_USAGE, EXIT_PROTECTIVE_STOP = 0, 1, 2, 3
+from .errors import (EXIT_INTERNAL, EXIT_NOT_SAVED, EXIT_OK, EXIT_PROTECTIVE_STOP,  # noqa: F401
+                     EXIT_SIGINT, EXIT_SIGTERM, EXIT_USAGE, BadInput, NotSaved, UsageError)
 
 SUBCOMMANDS = ("gui", "trial", "study", "analyze", "replay", "recover", "calibrate", "export")
-
-
-class UsageError(BadInput):
-    """Bad usage of the command line: reported as one line, exit status 2."""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -144,8 +141,13 @@ def build_parser():
     p.add_argument("--speed", type=_positive_float, default=1.0, metavar="X",
                    help="playback speed, 1 = real time (+ and - change it while playing). Default: 1")
 
-    p = sub.add_parser("recover", help="assemble a trial cut short (crash, kill) into its .npz")
-    p.add_argument("path", metavar="PATH")
+    p = sub.add_parser("recover", help="assemble a trial cut short (crash, kill) into its .npz",
+                       description="Assemble the journals a crash or a kill left behind into session "
+                                   "files; a bad journal is named in one line and the others go on.")
+    p.add_argument("path", metavar="PATH", help="a journal (*.journal), or a folder searched for them")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="write the session files there (e.g. another disk) instead of beside each "
+                        "journal; the journals are then left in place")
 
     p = sub.add_parser("calibrate", help="calibrate a potentiometer board's rest and full press")
     p.add_argument("port", metavar="serial:PORT|serial:auto", type=_input_source)
@@ -156,14 +158,30 @@ def build_parser():
     return top
 
 
+def spec_from_args(args):
+    """The `TrialSpec` of parsed trial options: the one place a Namespace becomes a trial."""
+    from .trial import TrialSpec
+
+    return TrialSpec(task=args.task, side=args.side, participant=args.participant, run=args.run,
+                     seed=args.seed, input=args.input, audio=args.audio, t_s=args.t_s,
+                     duration_s=args.duration, realtime=args.realtime, pybullet_gui=args.pybullet_gui,
+                     discomfort_stop=args.discomfort_stop,
+                     # in the GUI the operator decides how long a hold may last
+                     hold_timeout_s=args.hold_timeout if args.command == "trial" else None,
+                     rom=args.rom, out=args.out, operator=args.operator, notes=args.notes)
+
+
 def _cmd_gui(args):
     from . import app
-    return app.run_gui(args)
+    return app.run_gui(spec_from_args(args), autostart=args.autostart)
 
 
 def _cmd_trial(args):
     from . import app
-    return app.run_trial(args)
+    if not args.headless:
+        raise UsageError("bullet-therapy trial: add --headless (a trial with windows is "
+                         "`bullet-therapy gui`)")
+    return app.run_trial(spec_from_args(args))
 
 
 def _cmd_study(args):
@@ -182,7 +200,6 @@ def _cmd_export(args):
 
 
 def _cmd_replay(args):
-    import os
 
     from .session_file import read_session
 
@@ -190,9 +207,9 @@ def _cmd_replay(args):
     if not os.environ.get("DISPLAY") and sys.platform.startswith("linux"):
         raise UsageError("bullet-therapy replay: needs a display (DISPLAY is not set); "
                          "`bullet-therapy analyze` makes figures without one")
-    import gui.replay_window
+    from .gui import replay_window
 
-    return gui.replay_window.run(args)
+    return replay_window.run(args)
 
 
 def _cmd_recover(args):
@@ -232,9 +249,12 @@ def main(argv=None):
         # Task files, session files, limits: the message already names the thing and field.
         print(f"bullet-therapy: {e}", file=sys.stderr)
         return EXIT_USAGE
+    except NotSaved as e:
+        print(str(e), file=sys.stderr)
+        return EXIT_NOT_SAVED
     except KeyboardInterrupt:
         print("bullet-therapy: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_SIGINT
     except Exception:
         traceback.print_exc()
         print("bullet-therapy: internal error (a bug: please report it with the lines above)",

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .cli import EXIT_OK, UsageError
+from .errors import EXIT_OK, UsageError
 from .atomic import write_atomic
 from .session_file import read_session
 

@@ -20,13 +20,15 @@ from __future__ import annotations
 import json
 import os
 import struct
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from .errors import BadInput
-from .session_file import SessionExistsError, parse_session_name, session_path, write_session
+from .errors import EXIT_NOT_SAVED, EXIT_OK, EXIT_USAGE, BadInput, NotSaved
+from .session_file import (SessionExistsError, SessionFileError, parse_session_name, session_path,
+                           write_session)
 
 MAGIC = b"BTJ1"
 SUFFIX = ".journal"
@@ -55,7 +57,7 @@ class Journal:
         for _ in range(1000):
             path = session_path(out_dir, participant, task_label, run).with_suffix(SUFFIX)
             try:
-                fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o644)
+                fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0), 0o666)
             except FileExistsError:
                 run = None        # taken: the next free one
                 continue
@@ -91,6 +93,10 @@ class Journal:
         if now - self._last_sync >= 1.0:
             os.fsync(self._fd)
             self._last_sync = now
+
+    @property
+    def closed(self):
+        return self._fd is None
 
     def close(self, remove=False):
         if self._fd is not None:
@@ -136,50 +142,87 @@ def read_journal(path):
             raise JournalError(f"{path}: damaged chunk at byte {pos}: {e}") from None
     if header is None:
         raise JournalError(f"{path}: the journal has no header (it was cut short at its start)")
-    n_cols = int(header["n_columns"])
+    try:
+        n_cols = int(header["n_columns"])
+        if n_cols < 1:
+            raise ValueError(f"n_columns {n_cols}")
+    except (KeyError, TypeError, ValueError) as e:
+        raise JournalError(f"{path}: damaged header ({type(e).__name__}: {e})") from None
     flat = np.concatenate(blocks) if blocks else np.zeros(0)
     samples = flat[: len(flat) // n_cols * n_cols].reshape(-1, n_cols)
     return header, samples, onsets, events
 
 
-def recover(path):
+def recover(path, out=None):
     """Assemble a trial cut short into its session file; returns the session file's path.
 
-    The session file takes the journal's run number; the journal is removed only once the
-    session file is safely written.
+    The session file takes the journal's run number, beside the journal or in ``out``; the
+    journal is removed only once the session file is safely written beside it (with ``out``
+    it is left in place). A write that fails raises `NotSaved` (the journal is kept).
     """
     from .session import SAMPLE_COLUMNS, assemble_session
-    from .tasks import Task
+    from .tasks import Task, TaskError
 
     path = Path(path)
     header, samples, onsets, events = read_journal(path)
-    task = Task.from_dict(header["task"], source=header["metadata"].get("task_source", str(path)))
+    try:
+        meta0, task_def, run = header["metadata"], header["task"], int(header["run"])
+        n_cols = int(header["n_columns"])
+        task = Task.from_dict(task_def, source=meta0.get("task_source", str(path)))
+    except (KeyError, TypeError, ValueError, AttributeError, TaskError) as e:
+        raise JournalError(f"{path}: damaged header ({type(e).__name__}: {e})") from None
+    if n_cols != sum(SAMPLE_COLUMNS.values()) or samples.shape[1:] != (n_cols,):
+        raise JournalError(f"{path}: header: n_columns {n_cols} is not this version's "
+                           f"{sum(SAMPLE_COLUMNS.values())}")
     columns, col = {}, 0
     for key, n in SAMPLE_COLUMNS.items():
         block = samples[:, col:col + n]
         columns[key] = block[:, 0].copy() if n == 1 else block.copy()
         col += n
     t_end = float(columns["t"][-1]) if len(columns["t"]) else 0.0
-    metadata = {**header["metadata"], "run": header["run"], "recovered": True,
+    metadata = {**meta0, "run": run, "recovered": True,
                 "events": list(events) + [{"t": t_end, "kind": "recovered",
                                            "detail": f"assembled from {path.name}"}]}
-    arrays, metadata = assemble_session(task, metadata, columns, onsets)
-    target = path.with_suffix(".npz")
     try:
+        arrays, metadata = assemble_session(task, metadata, columns, onsets)
+    except (KeyError, TypeError, ValueError) as e:
+        raise JournalError(f"{path}: cannot assemble its samples ({type(e).__name__}: {e})") from None
+    target = (Path(out) if out is not None else path.parent) / path.with_suffix(".npz").name
+    try:
+        if out is not None:
+            Path(out).mkdir(parents=True, exist_ok=True)
         write_session(target, arrays, metadata)
     except SessionExistsError:
-        raise JournalError(f"{path}: {target.name} exists already; the journal was left as it is") from None
-    path.unlink()
+        raise JournalError(f"{path}: {target} exists already; the journal was left as it is") from None
+    except SessionFileError as e:
+        raise JournalError(f"{path}: {e}") from None
+    except OSError as e:
+        raise NotSaved(f"bullet-therapy recover: could not write {target} ({e.strerror or e}); "
+                       f"the journal {path} is kept") from None
+    if out is None:
+        path.unlink()
     return target
 
 
-def run_recover_command(args):
-    """``bullet-therapy recover PATH`` (a journal, or a folder searched for journals):
-    prints the path of each session file it assembles."""
+def run_recover_command(args, stream=None):
+    """``bullet-therapy recover PATH [--out DIR]`` (a journal, or a folder searched for
+    journals): prints the path of each session file it assembles; a journal that cannot be
+    assembled is named in one line on stderr and the others go on. Exit status 0 if every
+    journal was assembled, 2 if one was bad (or there was none), 4 if a write failed."""
+    err = stream or sys.stderr
     path = Path(args.path)
+    out = getattr(args, "out", None)
     journals = sorted(path.rglob(f"*{SUFFIX}")) if path.is_dir() else [path]
     if not journals:
         raise JournalError(f"{path}: no journal (*{SUFFIX}) to recover")
+    status = EXIT_OK
     for j in journals:
-        print(recover(j))
-    return 0
+        try:
+            print(recover(j, out))
+        except JournalError as e:
+            print(f"bullet-therapy recover: {e}", file=err)
+            status = max(status, EXIT_USAGE)
+        except NotSaved as e:
+            print(str(e), file=err)
+            status = EXIT_NOT_SAVED
+    return status

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .analysis import compensated_intensity
+from .compensation import drawn_intensity
 from .discomfort_map import DiscomfortMap
 from .session_file import read_session
 
@@ -31,7 +31,7 @@ class Replay:
         self.reference = DiscomfortMap(resolution, widths)
         self.reference.values[...] = s.reference_map
         self.t = np.asarray(s.t, dtype=float)
-        self.intensity = compensated_intensity(self.t, s.intensity, float(meta.get("delay_compensation_s", 0.0)))
+        self.intensity = drawn_intensity(s.arrays, meta)     # with the file's compensation
         self.k = 0                     # samples drawn so far
         self.last = {}
 

@@ -34,25 +34,25 @@ class DiscomfortHold:
         self.level, self.trigger_s, self.release_s = float(level), float(trigger_s), float(release_s)
         self.holding = False
         self.since = None           # when the input crossed the level (either way), s
-        self.safe_tau = 0.0         # task clock at the last sample below the level
+        self.safe_clock = 0.0         # task clock at the last sample below the level
         self.held_since = None
 
-    def update(self, t, intensity, tau):
+    def update(self, t, intensity, task_clock):
         """Feed one sample; returns ``(rate, event)``: the task-clock rate and an event kind
         (``"discomfort_hold"``, ``"discomfort_release"``) or None. NaN input changes nothing
         here (the input watchdog handles a faulted device)."""
         if intensity != intensity:
-            return self._rate(tau), None
+            return self._rate(task_clock), None
         above = intensity >= self.level
         if not self.holding:
             if not above:
-                self.safe_tau, self.since = tau, None
+                self.safe_clock, self.since = task_clock, None
                 return 1.0, None
             if self.since is None:
                 self.since = t
             if t - self.since >= self.trigger_s - 1e-9:
                 self.holding, self.since, self.held_since = True, None, t
-                return self._rate(tau), "discomfort_hold"
+                return self._rate(task_clock), "discomfort_hold"
             return 1.0, None
         # Holding: wait for the input to stay below the level for release_s.
         if above:
@@ -62,12 +62,12 @@ class DiscomfortHold:
         elif t - self.since >= self.release_s - 1e-9:
             self.holding, self.since, self.held_since = False, None, None
             return 1.0, "discomfort_release"
-        return self._rate(tau), None
+        return self._rate(task_clock), None
 
-    def _rate(self, tau):
+    def _rate(self, task_clock):
         if not self.holding:
             return 1.0
-        return BACK_OFF_RATE if tau > self.safe_tau + 1e-9 else 0.0
+        return BACK_OFF_RATE if task_clock > self.safe_clock + 1e-9 else 0.0
 
     def held_for(self, t):
         """How long the current hold has lasted, s (0 when not holding)."""

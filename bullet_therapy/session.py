@@ -7,8 +7,10 @@ everything of DESIGN.md section 3. `advance` is the whole interface a driver nee
 headless runner calls it in a loop, the GUI calls it from Tk's ``after()`` with the wall
 time that has passed.
 
-The loop owns no device and no window: the world (PyBullet), the input source and the audio
-sink are handed in, so that what the tests run is what the operator runs.
+The loop owns no device, no window and no file: the world (PyBullet), the input source, the
+audio sink and the recorder (where the samples go while it runs: `trial.JournalRecorder`)
+are handed in, so that what the tests run is what the operator runs. `bullet_therapy.trial`
+opens them in order around it.
 """
 
 from __future__ import annotations
@@ -22,7 +24,6 @@ import numpy as np
 from . import __version__
 from .beeps import BeepScheduler
 from .discomfort_map import DiscomfortMap
-from .journal import Journal
 from .safety import DiscomfortHold, InputWatchdog, LimitMonitor, Limits
 from .metrics import (SUPPORT_THRESHOLD, familiarisation_summary, intensity_score, map_score,
                       map_score_layer)
@@ -89,16 +90,19 @@ class TrialLoop:
 
     ``world`` follows the `bullet_therapy.world.TherapyWorld` interface (check_path, settle,
     set_mode, step, estimate, ground_truth); ``source`` gives the input (see
-    `bullet_therapy.inputs`); ``audio``, if given, is told each beep onset as it is scheduled.
+    `bullet_therapy.inputs`); ``audio``, if given, is told each beep onset as it is scheduled,
+    from the first at t = 0; ``recorder``, if given, is opened when the trial begins (it may
+    settle the run number) and handed what was logged at least every second of session time
+    (``open(loop) -> run``, ``flush(loop)``, `logged_since`).
     """
 
-    def __init__(self, task, world, source, config=None, audio=None, clock=None, journal_dir=None):
+    def __init__(self, task, world, source, config=None, audio=None, recorder=None):
         self.task = task
         self.world = world
         self.source = source
         self.config = config or SessionConfig()
         self.audio = audio
-        self._clock = clock
+        self.recorder = recorder
         cfg = self.config
         self.n_sub = int(round(cfg.t_s / PHYSICS_DT))
         self.duration_s = cfg.duration_s if cfg.duration_s is not None else task.duration_s
@@ -125,16 +129,14 @@ class TrialLoop:
         self.ended = None               # why the trial ended early without a protective stop
         # The task clock: where along its path the robot's reference is. It runs with the
         # session clock, except while the robot holds (stale input, discomfort) or backs off.
-        self.tau = 0.0
+        self.task_clock = 0.0
         self.rate = 1.0
         self.hold = DiscomfortHold(cfg.discomfort_stop) if cfg.discomfort_stop else None
         self.watchdog = InputWatchdog()
         self.limit_monitor = LimitMonitor(cfg.limits)
-        self.journal_dir = journal_dir
-        self.journal = None
-        # Journal at least every second of session time (DESIGN: a kill loses about 1 s).
-        self._journal_every = max(1, int(round(1.0 / self.config.t_s)))
-        self._journaled = [0, 0, 0]      # samples, onsets, events already in the journal
+        # Recorded at least every second of session time (DESIGN: a kill loses about 1 s).
+        self._record_every = max(1, int(round(1.0 / self.config.t_s)))
+        self._recorded_k = 0
 
     # -- driving ------------------------------------------------------------------------
     @property
@@ -145,12 +147,12 @@ class TrialLoop:
     @property
     def done(self):
         """The trial is over: its path has run out, or a stop or a hold timeout ended it."""
-        return self.tau >= self.duration_s - 1e-6 or self.stopped or self.ended is not None
+        return self.task_clock >= self.duration_s - 1e-6 or self.stopped or self.ended is not None
 
     @property
     def progress(self):
         """How far the task has come, 0 to 1 (the task clock over its length)."""
-        return min(self.tau / self.duration_s, 1.0)
+        return min(self.task_clock / self.duration_s, 1.0)
 
     def protective_stop(self, reason="operator"):
         """Stop following the reference at once: the robot goes compliant (gravity
@@ -200,37 +202,32 @@ class TrialLoop:
         self.world.settle(self.task.start_deg)
         self.world.set_mode(self.config.mode)
         self.started_at = datetime.now(timezone.utc).isoformat(timespec="seconds")
-        if self.journal_dir is not None:
-            self.journal = Journal.create(
-                self.journal_dir, self.config.participant, self.task.label,
-                {"metadata": self.metadata(), "task": self.task.to_dict(),
-                 "n_columns": sum(SAMPLE_COLUMNS.values())}, sum(SAMPLE_COLUMNS.values()),
-                run=self.config.run)
-            self.config.run = self.journal.run
+        if self.recorder is not None:
+            self.config.run = self.recorder.open(self)
         self._sample(self.task.alpha_ref(0.0))
 
     def advance(self, n_samples=1):
         """Run up to ``n_samples`` samples (each ``t_s`` of physics); returns samples run."""
         ran = 0
-        task, world, dt = self.task, self.world, PHYSICS_DT
+        task, world = self.task, self.world
         while ran < n_samples and not self.done and not self.paused:
             rate = self.rate
-            taus = np.maximum(self.tau + rate * self._substeps, 0.0)
-            i = int(round(self.tau / PHYSICS_DT))
-            if rate == 1.0 and abs(self.tau - i * PHYSICS_DT) < 1e-9 and i + self.n_sub < len(self._table[0]):
+            clocks = np.maximum(self.task_clock + rate * self._substeps, 0.0)
+            i = int(round(self.task_clock / PHYSICS_DT))
+            if rate == 1.0 and abs(self.task_clock - i * PHYSICS_DT) < 1e-9 and i + self.n_sub < len(self._table[0]):
                 # On the 1 ms grid at full speed: the reference precomputed for the path.
                 refs = self._table[0][i + 1:i + 1 + self.n_sub].copy()
                 rates = self._table[1][i + 1:i + 1 + self.n_sub]
             else:
-                refs, rates = task.reference(taus)
+                refs, rates = task.reference(clocks)
                 if rate != 1.0:
                     rates = rates * rate
             # The path was checked against the limits when the task was loaded; clamping
-            # here makes "never past the limits" hold on every cycle, whatever moved tau.
+            # here makes "never past the limits" hold on every cycle, whatever moved the task clock.
             np.clip(refs, self._rom_lo, self._rom_hi, out=refs)
             for j in range(self.n_sub):
                 world.step(refs[j], rates[j])
-            self.tau = float(taus[-1])
+            self.task_clock = float(clocks[-1])
             self._sample(refs[-1])
             ran += 1
         return ran
@@ -279,8 +276,9 @@ class TrialLoop:
         self.last = {"t": t, "alpha_hat": alpha_hat, "alpha_true": alpha_true,
                      "alpha_ref": alpha_ref, "intensity": i, "reference_intensity": i_ref}
         self.k += 1
-        if self.journal is not None and self.k - self._journaled[0] >= self._journal_every:
-            self.flush_journal()
+        if self.recorder is not None and self.k - self._recorded_k >= self._record_every:
+            self._recorded_k = self.k
+            self.recorder.flush(self)
 
     def _safety(self, t, i):
         """Limits, the input watchdog and the discomfort hold, once a sample: they set the
@@ -293,7 +291,7 @@ class TrialLoop:
             return           # the robot moves no one: nothing to hold back
         rate = 1.0
         if self.hold is not None:
-            rate, kind = self.hold.update(t, i, self.tau)
+            rate, kind = self.hold.update(t, i, self.task_clock)
             if kind is not None:
                 self.event(kind, f"input {i:.2f} vs level {self.hold.level:g}")
             timeout = self.config.hold_timeout_s
@@ -304,15 +302,32 @@ class TrialLoop:
             rate = 0.0       # never advance on a stale input
         self.rate = rate
 
-    def flush_journal(self):
-        """Append what was logged since the last flush to the journal (if there is one)."""
-        if self.journal is None:
-            return
-        n0, o0, e0 = self._journaled
+    def logged_since(self, done):
+        """What was logged after ``done = [samples, onsets, events]`` counts: ``(rows (n,
+        columns of SAMPLE_COLUMNS), onsets, events, new counts)``; what a recorder appends."""
+        n0, o0, e0 = done
         log = self._log
-        rows = np.column_stack([log[k][n0:].reshape(self._log.n - n0, -1) for k in SAMPLE_COLUMNS])
-        self.journal.append(rows, self.beeps.onsets[o0:], self.events[e0:])
-        self._journaled = [log.n, len(self.beeps.onsets), len(self.events)]
+        rows = np.column_stack([log[k][n0:].reshape(log.n - n0, n) for k, n in SAMPLE_COLUMNS.items()])
+        return rows, self.beeps.onsets[o0:], self.events[e0:], [log.n, len(self.beeps.onsets), len(self.events)]
+
+    def status(self):
+        """What a front end shows about the loop, as a plain dict: session time, the task
+        clock and its rate (1 advancing, 0 holding, < 0 backing off), the phase, whether it
+        is holding, paused, stopped or over, and the robot's own status (`world.status`)."""
+        return {"t": self.t, "task_clock_s": self.task_clock, "task_rate": self.rate,
+                "phase": int(self.task.phase(self.task_clock)) if self.task.n_phases else None,
+                "progress": self.progress, "paused": self.paused, "stopped": self.stopped,
+                "ended": self.ended, "done": self.done,
+                "holding": self.rate <= 0 and self.config.mode == "therapy",
+                "robot": self.world.status()}
+
+    def camera_image(self, width, height):
+        """An RGB picture (height, width, 3) of the robot and the person, for a front end."""
+        return self.world.camera_image(width, height)
+
+    def make_compliant(self):
+        """After the trial is over (saved): let go of the arm, logging nothing more."""
+        self.world.set_mode("compliant")
 
     # -- results ------------------------------------------------------------------------
     def metadata(self):

@@ -31,7 +31,6 @@ import math
 import os
 import re
 import tempfile
-import unicodedata
 from dataclasses import dataclass, field
 from datetime import datetime, timezone
 from pathlib import Path
@@ -39,13 +38,14 @@ from typing import Any
 
 import numpy as np
 
+from .atomic import honour_umask
 from .errors import BadInput
+from .naming import sanitize_label
 
 __all__ = [
     "SCHEMA",
     "OLD_SCHEMAS",
     "REQUIRED_METADATA",
-    "gain_compensation",
     "ARRAY_KEYS",
     "SessionFileError",
     "SessionExistsError",
@@ -187,7 +187,8 @@ def example_metadata(**overrides) -> dict:
         "input": "sim", "audio": "none", "widths_deg": [60.0, 25.0, 25.0], "operator": "",
         "notes": "", "t_s": 0.01, "support_threshold": 0.01, "delay_compensation_s": 0.0,
         "gain_compensation": 1.0, "gh_center_m": None, "gh_calibration": None,
-        "gh_offset_mm": None, "task_sha256": None, "patient": None, "version": "", "started_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "gh_offset_mm": None, "task_sha256": None, "patient": None, "version": "",
+        "started_at": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "events": [],
     }
     meta.update(overrides)
@@ -416,6 +417,7 @@ def write_session(path, arrays: dict, metadata: dict, overwrite: bool = False) -
                "metadata": np.str_(json.dumps(meta, ensure_ascii=False, allow_nan=False))}
     payload.update(a)
     fd, tmp = tempfile.mkstemp(dir=final.parent, prefix=f".{final.name}.", suffix=".tmp")
+    honour_umask(fd)
     try:
         with os.fdopen(fd, "wb") as f:
             # A file object, not a name: savez would otherwise append ".npz" to the temp name.
@@ -477,12 +479,6 @@ def _upgrade(metadata, raw):
     return metadata, raw
 
 
-def gain_compensation(metadata):
-    """The gain a session's intensity is divided by before drawing (1: none; null in a /1 file)."""
-    g = metadata.get("gain_compensation")
-    return 1.0 if g is None else float(g)
-
-
 def _refuse_constant(name):
     raise ValueError(f"{name} is not valid JSON")
 
@@ -535,20 +531,6 @@ def read_session(path) -> Session:
 
 
 # --------------------------------------------------------------------------- naming
-
-def sanitize_label(label, key: str = "label") -> str:
-    """A BIDS label: ASCII letters and digits only, case kept.
-
-    Accents are folded first (``"Zoë"`` -> ``"Zoe"``), then every other character (spaces,
-    ``-``, ``_``, punctuation, other scripts) is dropped: ``"sub 01-b"`` -> ``"sub01b"``.
-    A label left empty raises ValueError.
-    """
-    folded = unicodedata.normalize("NFKD", str(label)).encode("ascii", "ignore").decode("ascii")
-    clean = "".join(c for c in folded if c.isascii() and c.isalnum())
-    if not clean:
-        raise ValueError(f"{key}: {label!r} has no ASCII letter or digit to make a file label")
-    return clean
-
 
 def parse_session_name(name) -> tuple[str, str, int] | None:
     """``(participant, task, run)`` from a ``sub-<id>_task-<label>_run-<k>...`` name, else None."""

@@ -41,9 +41,8 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from .cli import EXIT_INTERNAL, EXIT_OK, UsageError
+from .errors import EXIT_INTERNAL, EXIT_OK, BadInput, UsageError
 from .atomic import write_atomic
-from .errors import BadInput
 from .participant import Cohort, ParticipantModel, participant_seed, trial_seed
 from .progress import ProgressBar
 from .session_file import SessionFileError, read_session, session_path
@@ -227,9 +226,9 @@ def _check_existing(out_dir, spec, manifest_trials):
 
 def _run_one(spec, job):
     """Run one trial in this process and write its file; returns the manifest entry."""
-    from .app import build_trial, save_trial, trial_options
     from .inputs import SimInput
     from .metrics import response_delay
+    from .trial import Trial, TrialSpec
 
     out_dir = Path(job["out"])
     sub_dir = out_dir / f"sub-{spec.participant}"
@@ -242,34 +241,24 @@ def _run_one(spec, job):
         print(f"study: {stale}: left by a run that did not finish; moved to {moved.name}, "
               "running the trial again", file=sys.stderr)
     model = ParticipantModel.from_dict(job["models"][spec.participant])
-    args = trial_options(task=spec.task, participant=spec.participant, run=spec.repetition,
-                         seed=spec.seed, side=job["side"], audio=job["audio"], input="sim",
-                         out=str(sub_dir),
-                         notes=f"simulated study, participant {spec.index}, repetition {spec.repetition}")
+    extra = {"study": {"seed": job["seed"], "participant_index": spec.index,
+                       "participant_seed": participant_seed(job["seed"], spec.index),
+                       "repetition": spec.repetition, "trial_seed": spec.seed,
+                       "task_sha256": spec.task_sha256},
+             "participant_model": model.to_dict()}
+    trial_spec = TrialSpec(task=spec.task, participant=spec.participant, run=spec.repetition,
+                           seed=spec.seed, side=job["side"], audio=job["audio"], input="sim",
+                           out=str(sub_dir), extra=extra,
+                           notes=f"simulated study, participant {spec.index}, repetition {spec.repetition}")
     wall0 = time.perf_counter()
-    loop = build_trial(args, source=SimInput(model, seed=spec.seed))
-    if job["audio"] == "wav":
-        from .audio import WavSink
-
-        loop.audio = WavSink()       # save_trial writes <stem>.wav beside the file
-    loop.config.extra = {
-        **getattr(loop.config, "extra", {}),
-        "study": {"seed": job["seed"], "participant_index": spec.index,
-                  "participant_seed": participant_seed(job["seed"], spec.index),
-                  "repetition": spec.repetition, "trial_seed": spec.seed,
-                  "task_sha256": spec.task_sha256},
-        "participant_model": model.to_dict(),
-    }
+    trial = Trial.open(trial_spec, source=SimInput(model, seed=spec.seed), accelerated_audio_note=False)
     try:
-        loop.begin()
-        if loop.config.run != spec.repetition:
-            raise RuntimeError(f"{spec.rel_path}: the trial was given run {loop.config.run}, "
-                               f"not {spec.repetition} (a file of that run appeared meanwhile?)")
-        while not loop.done:
-            loop.advance(200)
+        trial.begin()
+        trial.run()
+        saved = trial.save()       # NotSaved (exit 4) names what failed and where the data is
     finally:
-        loop.world.close()
-    written, arrays, metadata = save_trial(loop, sub_dir)   # never overwrites: a clash is an error
+        trial.close()
+    written, arrays, metadata = saved.path, saved.arrays, saved.metadata
     if Path(written).resolve() != path.resolve():
         raise RuntimeError(f"{spec.rel_path}: the trial was saved as {written}")
     has_ref = bool(np.any(np.isfinite(arrays["reference_intensity"])))

@@ -31,7 +31,7 @@ import numpy as np
 
 from .discomfort_map import WIDTHS_DEG, DiscomfortMap
 from .errors import BadInput
-from .session_file import sanitize_label
+from .naming import sanitize_label
 from .shoulder import COORDINATES, RANGES_DEG
 
 #: Time to reach cruise speed from rest (and to stop from it) on every phase.
@@ -286,16 +286,16 @@ class Task:
         k = np.minimum(np.maximum(k, 0), max(self.n_phases - 1, 0))
         return t, tc, k
 
-    def _progress(self, tau, k):
-        """Distance along phase k (deg) and its rate at local time tau."""
+    def _progress(self, local_t, k):
+        """Distance along phase k (deg) and its rate at local time local_t."""
         a, ta, T, vp = self._acc, self._acc_t[k], self._durations[k], self._peak[k]
-        tau = np.minimum(np.maximum(tau, 0.0), T)
-        rem = T - tau
-        accelerating, cruising = tau < ta, tau <= T - ta
-        s = np.where(accelerating, 0.5 * a * tau ** 2,
-                     np.where(cruising, 0.5 * a * ta ** 2 + vp * (tau - ta),
+        local_t = np.minimum(np.maximum(local_t, 0.0), T)
+        rem = T - local_t
+        accelerating, cruising = local_t < ta, local_t <= T - ta
+        s = np.where(accelerating, 0.5 * a * local_t ** 2,
+                     np.where(cruising, 0.5 * a * ta ** 2 + vp * (local_t - ta),
                               self._lengths[k] - 0.5 * a * rem ** 2))
-        v = np.where(accelerating, a * tau, np.where(cruising, vp, a * rem))
+        v = np.where(accelerating, a * local_t, np.where(cruising, vp, a * rem))
         return s, v
 
     def reference(self, t):

@@ -10,8 +10,9 @@ import pytest
 from hypothesis import given, settings, strategies as st
 
 from bullet_therapy import beeps
+from bullet_therapy.audio import write_wav
 from bullet_therapy.beeps import (
-    BeepScheduler, beep_waveform, render_track, schedule_onsets, write_wav,
+    BeepScheduler, beep_waveform, render_track, schedule_onsets,
 )
 
 RATE = 44100

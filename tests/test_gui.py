@@ -44,11 +44,11 @@ def short_task(tmp_path):
 def _app(tmp_path, *argv):
     import tkinter as tk
 
-    from bullet_therapy.cli import build_parser
-    from gui.operator_window import OperatorApp
+    from bullet_therapy.cli import build_parser, spec_from_args
+    from bullet_therapy.gui.operator_window import OperatorApp
 
     args = build_parser().parse_args(["gui", "--out", str(tmp_path / "runs"), *argv])
-    return OperatorApp(args, root=tk.Tk(className="bullet_therapy"))
+    return OperatorApp(spec_from_args(args), root=tk.Tk(className="bullet_therapy"), autostart=args.autostart)
 
 
 
@@ -92,7 +92,7 @@ def test_autostart_sim_map_grows_then_escape_stops_and_ctrl_q_saves(xdisplay, tm
             yield w
             for c in w.winfo_children():
                 yield from widgets(c)
-        from gui.map_view import MapView
+        from bullet_therapy.gui.map_view import MapView
         assert not any(isinstance(w, MapView) for w in widgets(app.participant))
         assert sum(isinstance(w, MapView) for w in widgets(app.root)) == 2
         # real time: the session clock keeps up with the wall clock
@@ -211,7 +211,7 @@ def _gui_process(tmp_path, *argv, cli=False):
     if cli:
         cmd = [sys.executable, str(ROOT / "run_app.py"), "gui", *argv]
     else:
-        cmd = [sys.executable, "-c", "import gui, sys; sys.exit(gui.main())", *argv]
+        cmd = [sys.executable, str(ROOT / "run_app.py"), "gui", *argv]
     return subprocess.Popen(cmd, cwd=str(tmp_path), env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
 
@@ -317,7 +317,7 @@ def test_bad_input_with_autostart_exits_2_without_a_dialog(xdisplay, tmp_path, w
 def test_map_image_is_the_map_view():
     """Without a display: the image pipeline (LUT, interpolation) is exact at the grid nodes."""
     from bullet_therapy.discomfort_map import DiscomfortMap
-    from gui.map_view import LUT, GridImage, View
+    from bullet_therapy.gui.map_view import LUT, GridImage, View
 
     m = DiscomfortMap()
     m.update([0.0, 40.0, 88.0], 1.0)
@@ -333,15 +333,15 @@ def test_the_gui_offers_to_recover_trials_cut_short(xdisplay, tmp_path, short_ta
     """A journal left by a killed trial: the GUI asks on start and assembles it."""
     from tkinter import messagebox
 
-    from bullet_therapy.app import build_trial, trial_options
     from bullet_therapy.session_file import read_session
+    from bullet_therapy.trial import Trial, TrialSpec
 
     out = tmp_path / "runs"
-    loop = build_trial(trial_options(task=short_task, out=str(out), audio="none"))
-    loop.begin()
-    loop.advance(250)
-    loop.flush_journal()          # what a killed process leaves: a journal, no session file
-    loop.world.close()
+    trial = Trial.open(TrialSpec(task=short_task, out=str(out), audio="none"))
+    trial.begin()
+    trial.loop.advance(250)
+    trial.loop.recorder.flush(trial.loop)   # what a killed process leaves: a journal, no file
+    trial.loop.world.close()
     journal = out / "sub-01_task-near_run-1.journal"
     assert journal.exists()
     asked = []
@@ -360,12 +360,13 @@ def test_replay_grows_the_map_back_to_the_files_map(xdisplay, tmp_path, short_ta
     """`replay` plays a trial back: mid-way the map is part-drawn, at the end it is the file's."""
     import numpy as np
 
-    from bullet_therapy.app import run_trial, trial_options
+    from bullet_therapy.app import run_trial
+    from bullet_therapy.gui.replay_window import ReplayWindow
     from bullet_therapy.session_file import read_session
-    from gui.replay_window import ReplayWindow
+    from bullet_therapy.trial import TrialSpec
 
     out = tmp_path / "runs"
-    assert run_trial(trial_options(task=short_task, out=str(out), audio="none")) == 0
+    assert run_trial(TrialSpec(task=short_task, out=str(out), audio="none")) == 0
     path = out / "sub-01_task-near_run-1.npz"
     s = read_session(path)
     w = ReplayWindow(path, speed=10.0)

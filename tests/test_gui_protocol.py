@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
-import subprocess
 from pathlib import Path
 
 import pytest
@@ -51,12 +49,12 @@ def short_tasks(tmp_path):
 def _app(tmp_path, *argv):
     import tkinter as tk
 
-    from bullet_therapy.cli import build_parser
-    from gui.operator_window import OperatorApp
+    from bullet_therapy.cli import build_parser, spec_from_args
+    from bullet_therapy.gui.operator_window import OperatorApp
 
     args = build_parser().parse_args(["gui", "--out", str(tmp_path / "runs"), "--input", "sim",
                                       "--audio", "none", *argv])
-    return OperatorApp(args, root=tk.Tk(className="bullet_therapy"))
+    return OperatorApp(spec_from_args(args), root=tk.Tk(className="bullet_therapy"), autostart=args.autostart)
 
 
 
@@ -97,7 +95,7 @@ def test_the_protocol_plan_is_the_headless_studys():
     """No display needed: the steps, file names and seeds of the default protocol are those of
     `bullet-therapy study` for participant 01."""
     from bullet_therapy.study import _load_tasks, plan_study
-    from gui.protocol import DEFAULT_TASKS, Protocol
+    from bullet_therapy.gui.protocol import DEFAULT_TASKS, Protocol
 
     p = Protocol("01", "/nowhere", DEFAULT_TASKS, repetitions=5, seed=7)
     plan = plan_study(1, 5, _load_tasks("A,B,C"), 7)
@@ -109,7 +107,7 @@ def test_the_protocol_plan_is_the_headless_studys():
 
 
 def test_a_file_that_does_not_read_back_is_set_aside_and_redone(tmp_path, short_tasks):
-    from gui.protocol import Protocol
+    from bullet_therapy.gui.protocol import Protocol
 
     p = Protocol("P2", tmp_path, short_tasks, repetitions=2)
     first = p.steps[0]
@@ -125,7 +123,7 @@ def test_a_file_that_does_not_read_back_is_set_aside_and_redone(tmp_path, short_
 
 def test_whole_protocol_with_breaks_then_resume_after_reopening(xdisplay, tmp_path, short_tasks,
                                                                 monkeypatch):
-    import gui.operator_window as operator_window
+    import bullet_therapy.gui.operator_window as operator_window
     from bullet_therapy.analysis import analyze
     from bullet_therapy.session_file import read_session
 

@@ -1,6 +1,5 @@
 """Crash-safe data: a real-time trial killed with SIGKILL is recovered from its journal."""
 
-import os
 import signal
 import subprocess
 import sys

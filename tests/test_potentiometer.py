@@ -9,13 +9,11 @@ import io
 import json
 import math
 import os
-import threading
 import time
-import tty
 from types import SimpleNamespace
 
 import pytest
-from hypothesis import given, settings, strategies as st
+from hypothesis import given, strategies as st
 
 from bullet_therapy import potentiometer as pm
 from fake_board import FakeBoard

@@ -6,7 +6,7 @@ import pytest
 from bullet_therapy import iiwa
 from bullet_therapy.reachability import (Placement, UnreachableError, check_path, densify,
                                          flange_pose, solve_state)
-from bullet_therapy.shoulder import BraceTie, elbow_pose, shoulder_state
+from bullet_therapy.shoulder import BraceTie, shoulder_state
 
 TASKS = {
     "A": [[0, 0, 90], [0, 90, 90]],

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from bullet_therapy.analysis import compensate
-from bullet_therapy.app import run_trial, trial_options
+from bullet_therapy.app import run_trial
+from bullet_therapy.trial import TrialSpec
 from bullet_therapy.replay import Replay
 from bullet_therapy.session_file import read_session, write_session
 
@@ -12,7 +13,7 @@ from bullet_therapy.session_file import read_session, write_session
 @pytest.fixture(scope="module")
 def trial(tmp_path_factory):
     out = tmp_path_factory.mktemp("runs")
-    assert run_trial(trial_options(task="A", out=str(out), audio="none")) == 0
+    assert run_trial(TrialSpec(task="A", out=str(out), audio="none")) == 0
     return out / "sub-01_task-A_run-1.npz"
 
 

@@ -12,6 +12,7 @@ from bullet_therapy.inputs import InputSource
 from bullet_therapy.safety import BACK_OFF_RATE, DiscomfortHold, InputWatchdog, LimitMonitor
 from bullet_therapy.session import SessionConfig, TrialLoop
 from bullet_therapy.tasks import load_task
+from bullet_therapy.trial import TrialSpec
 from bullet_therapy.world import TherapyWorld
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -29,7 +30,7 @@ def test_discomfort_hold_triggers_after_half_a_second_and_releases_after_one():
     out = [h.update(1.0 + k * dt, 0.7, 1.0 + k * dt) for k in range(51)]
     assert all(o == (1.0, None) for o in out[:50])
     assert out[50] == (BACK_OFF_RATE, "discomfort_hold")
-    assert h.safe_tau == pytest.approx(0.99)
+    assert h.safe_clock == pytest.approx(0.99)
     # Backing off until the task clock is back at the safe time, then hold there.
     assert h.update(1.6, 0.9, 1.2)[0] == BACK_OFF_RATE
     assert h.update(1.7, 0.9, 0.99)[0] == 0.0
@@ -198,7 +199,7 @@ def test_headless_protective_stop_saves_and_exits_3(tmp_path, monkeypatch, capsy
         return (speed, force, finite and calls["n"] < 200)   # the state goes non-finite at 2 s
 
     monkeypatch.setattr(TherapyWorld, "safety_readings", runaway_after_2_s)
-    status = app.run_trial(app.trial_options(task="A", audio="none", out=str(tmp_path)))
+    status = app.run_trial(TrialSpec(task="A", audio="none", out=str(tmp_path)))
     assert status == 3
     out, err = capsys.readouterr()
     assert "PROTECTIVE STOP" in out and "protective stop" in err

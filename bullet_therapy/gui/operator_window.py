@@ -23,7 +23,7 @@ Layout, top to bottom, left to right:
   reference intensity, the beep lamp, the shoulder state, the robot, the input device, timing.
 
 Ctrl+Q (either window) or closing a window saves and quits (exit status 0); a trial that has
-not been saved is saved first (`bullet_therapy.app.save_trial`), never dropped.
+not been saved is saved first (`bullet_therapy.trial.Trial.save`), never dropped.
 """
 
 from __future__ import annotations
@@ -74,14 +74,18 @@ def _input_kind(spec):
 class OperatorApp:
     """The operator's window and the participant's, around one trial at a time.
 
-    ``args``: the parsed ``bullet-therapy gui`` options (trial options and ``autostart``).
-    Build it, then `run` (Tk's main loop) or, in tests, `pump` for a while. ``exit_status``
-    is what `run` returns.
+    ``spec``: the `bullet_therapy.trial.TrialSpec` the set-up starts from (the command line's
+    trial options); ``autostart``: start that trial at once, no dialog. Build it, then `run`
+    (Tk's main loop) or, in tests, `pump` for a while. ``exit_status`` is what `run` returns.
     """
 
-    def __init__(self, args, root=None):
-        self.args = args
-        self.autostart = bool(getattr(args, "autostart", False))
+    def __init__(self, spec, root=None, autostart=False):
+        self.args = spec
+        self.autostart = bool(autostart)
+        self.trial = None
+        self.save_error = None
+        self.signal_name = None         # "SIGINT" / "SIGTERM" once one arrived
+        self.signal_status = None
         self.root = root if root is not None else tk.Tk(className="bullet_therapy")
         self.root.title("bullet_therapy - operator")
         self.exit_status = 0
@@ -328,23 +332,22 @@ class OperatorApp:
         self.btn_protocol.grid(row=1, column=0, columnspan=2, sticky="we", pady=(3, 0))
         self.btn_protocol_stop = ttk.Button(prot, text="Stop protocol", command=self.stop_protocol)
         self.btn_protocol_stop.grid(row=1, column=2, sticky="we", padx=(4, 0), pady=(3, 0))
-        self.protocol_label = ttk.Label(prot, text="Not started: one familiarisation, then each task "
-                                                   "K times; a break after each trial.",
+        self.protocol_label = ttk.Label(prot, text="Not started: familiarisation, then each task "
+                                                   "K times, a break after each.",
                                         wraplength=225, style="Sub.TLabel", justify="left")
         self.protocol_label.grid(row=2, column=0, columnspan=3, sticky="we", pady=(3, 2))
         prot.columnconfigure(2, weight=1)
         row += 1
         ttk.Separator(setup).grid(row=row, column=0, columnspan=3, sticky="we", pady=6)
         row += 1
-        help_text = ("Esc: protective STOP (robot compliant)\n"
-                     "Ctrl+Q: save and quit\n"
+        help_text = ("Esc: protective STOP; Ctrl+Q: save, quit\n"
                      "Pause holds the arm; End trial saves it.")
         ttk.Label(setup, text=help_text, style="Sub.TLabel", justify="left").grid(
             row=row, column=0, columnspan=3, sticky="w")
         row += 1
         ttk.Label(setup, text="Events", style="Sub.TLabel").grid(row=row, column=0, sticky="w", pady=(8, 0))
         row += 1
-        self.events_list = tk.Listbox(setup, height=4, width=30, font=("DejaVu Sans Mono", 8),
+        self.events_list = tk.Listbox(setup, height=5, width=30, font=("DejaVu Sans Mono", 8),
                                       activestyle="none")
         self.events_list.grid(row=row, column=0, columnspan=3, sticky="nsew")
         setup.rowconfigure(row, weight=1)
@@ -470,7 +473,10 @@ class OperatorApp:
         try:
             from bullet_therapy.tasks import load_task
             t = load_task(self.task_file if choice == "file" else choice)
-            desc = t.description or t.name
+            # the first sentence: the set-up column must leave room for the protocol and the events
+            desc = (t.description or t.name).split(". ")[0].rstrip(".") + "."
+            if len(desc) > 110:
+                desc = desc[:110].rsplit(" ", 1)[0].rstrip(",;:(") + " ..."
             self.task_desc.configure(text=f"{t.name}: {t.n_phases} phase(s), {t.duration_s:.0f} s. {desc}")
         except Exception as e:  # noqa: BLE001 - shown, not raised: the operator picks again
             self.task_desc.configure(text=f"cannot load: {e}")
@@ -636,17 +642,14 @@ class OperatorApp:
 
     # ------------------------------------------------------------------ the trial
     def _trial_args(self, task=None, overrides=None):
-        from bullet_therapy.app import trial_options
-
-        base = trial_options()
-        opts = {k: getattr(self.args, k) for k in vars(base) if hasattr(self.args, k)
-                and k not in ("command", "headless")}
+        """The `TrialSpec` of the set-up column (over the command line's), with ``overrides``."""
+        opts = {}
         choice = task or self.var_task.get()
         opts["task"] = self.task_file if choice == "file" else choice
         if choice != (self.args.task if self.args.task in TASK_CHOICES else "file"):
-            opts["duration"] = None
+            opts["duration_s"] = None
         if opts["task"] in ("A", "B", "C", "fam"):
-            opts["duration"] = None
+            opts["duration_s"] = None
         opts["participant"] = self.var_participant.get().strip() or "01"
         opts["side"] = self.var_side.get()
         run = self.var_run.get().strip()
@@ -663,10 +666,11 @@ class OperatorApp:
         opts["input"] = self._port_spec() if kind == "serial" else kind
         opts["audio"] = self.var_audio.get()
         opts["out"] = self.var_out.get().strip() or "runs"
-        # headless=False: the GUI's operator decides about a long discomfort hold (no timeout)
-        opts["headless"] = False
+        opts["volume"] = self.var_volume.get() / 100.0
+        # the GUI's operator decides about a long discomfort hold (no timeout)
+        opts["hold_timeout_s"] = None
         opts.update(overrides or {})
-        return trial_options(**opts)
+        return self.args.replace(**opts)
 
     def _make_source(self, args):
         kind = _input_kind(args.input)
@@ -679,7 +683,7 @@ class OperatorApp:
         if kind == "serial":
             from bullet_therapy.potentiometer import PotentiometerInput
             return PotentiometerInput(args.input)
-        return None       # sim: build_trial makes the simulated participant from the seed
+        return None       # sim: Trial.open makes the simulated participant from the seed
 
     def start_trial(self, task=None):
         """Build the trial from the set-up column (or the command line), settle the robot at
@@ -713,19 +717,19 @@ class OperatorApp:
         self._set_status("preparing: checking the path and settling the robot at the start pose ...")
         self.participant.set_message("Please wait: the robot is getting ready.")
         self.root.update_idletasks()
-        from bullet_therapy.app import build_trial
+        from bullet_therapy.trial import Trial
 
-        loop = source = None
+        trial = source = None
         try:
             args = self._trial_args(task, overrides)
-            source = self._make_source(args)
-            loop = build_trial(args, source)
             if extra:
-                loop.config.extra = {**loop.config.extra, **extra}
-            loop.begin()
+                args = args.replace(extra={**args.extra, **extra})
+            source = self._make_source(args)
+            trial = Trial.open(args, source=source, sink=self._open_audio(args))
+            trial.begin()
         except (BadInput, ValueError, OSError) as e:
-            if loop is not None:
-                self._close_loop(loop)
+            if trial is not None:
+                trial.close()
             elif source is not None:
                 source.close()
             self.state = "idle"
@@ -735,10 +739,11 @@ class OperatorApp:
                 self.exit_status = 2
                 self.root.after(10, self._destroy)
             return False
-        self.loop = loop
+        self.trial = trial
+        self.loop = loop = trial.loop
+        self.audio = trial.sink
         self.saved_path = None
         self.trial_args = args
-        self._open_audio(args)
         self.driver = RealtimeDriver(loop, on_sample=self._on_sample)
         from bullet_therapy.button_inputs import EventClock
         self._event_clock = EventClock(clock=self.driver.session_now)
@@ -777,33 +782,27 @@ class OperatorApp:
             self._draw_camera()
         self.root.update_idletasks()
         self.driver.start()
-        if self.audio is not None:
-            self.audio.start(session_t0=self.driver.wall0)
-            self.audio.schedule(loop.beeps.onsets, loop.beeps.next_onset)
-            loop.audio = self.audio
+        # The first beep was scheduled at t = 0 when the trial began: binding session time 0
+        # to the wall clock now plays it, and every one after it, on time.
+        self.audio.start(session_t0=self.driver.wall0)
         self._next_frame = self._next_camera = self._next_panel = 0.0
         return True
 
-    def _open_audio(self, args):
-        choice = args.audio
-        self.audio = None
-        if choice == "wav":
-            self.loop.config.audio = "wav"       # save_trial renders the track beside the file
-            return
+    def _open_audio(self, spec):
+        """The trial's sink (the GUI runs on the wall clock: auto means a live device if one
+        works); a named backend that cannot work falls back to none, saying why."""
+        from bullet_therapy.audio import NullSink, open_audio
+
         try:
-            from bullet_therapy.audio import open_audio
-            sink, message = open_audio(choice, volume=self.var_volume.get() / 100.0)
+            sink, message = open_audio(spec.audio, volume=spec.volume)
         except BadInput as e:
-            sink, message = None, f"{e}; the beeps are only logged"
-        except ImportError:
-            sink, message = None, "audio: no audio module in this version: the beeps are only logged"
+            sink, message = NullSink(spec.volume), f"{e}; the beeps are only logged"
         if message:
             print(message, file=sys.stderr)
             self._set_status(message)
-        self.audio = sink
-        self.loop.config.audio = sink.name if sink is not None else "none"
-        if sink is not None and sink.name == "none" and not self.var_cue.get():
+        if sink.name == "none" and not self.var_cue.get():
             self.var_cue.set(True)          # no sound: the participant needs the visual cue
+        return sink
 
     def toggle_pause(self):
         if self.driver is None:
@@ -847,7 +846,7 @@ class OperatorApp:
         if self.saved_path is None:
             loop.protective_stop("operator")
         else:
-            loop.world.set_mode("compliant")      # after a saved trial: nothing more to log
+            loop.make_compliant()                 # after a saved trial: nothing more to log
         self._set_status("PROTECTIVE STOP: the robot is compliant; the data is kept")
         if self.state in ("running", "paused"):
             self._trial_over()
@@ -889,21 +888,27 @@ class OperatorApp:
         if self.state in ("running", "paused"):
             self.end_trial("operator")
             return self.saved_path is not None
-        from bullet_therapy.app import save_trial
+        from bullet_therapy.errors import NotSaved
 
         try:
-            path, arrays, _ = save_trial(loop, self.trial_args.out)
-        except Exception as e:  # noqa: BLE001 - the operator must know, and can retry
-            self._report(f"could not save the trial: {e}", title="Save failed")
+            saved = self.trial.save()
+        except NotSaved as e:           # the data is kept (memory, journal): the operator can retry
+            self.save_error = str(e)
+            self._report(str(e), title="Not saved")
             self._refresh_controls()
             return False
+        self.save_error = None
+        path, arrays = saved.path, saved.arrays
         self.saved_path = path
         self.saved_paths.append(path)
         score = float(arrays["intensity_score"])
         mscore = float(arrays["map_score"])
         print(f"{path}  duration {float(arrays['t'][-1]) if len(arrays['t']) else 0.0:.1f} s  "
-              f"intensity_score {score:.3f}  map_score {mscore:.3f}", flush=True)
-        self._set_status(f"saved {path}")
+              f"intensity_score {score:.3f}  map_score {mscore:.3f}  "
+              f"map_score_layer {float(arrays['map_score_layer']):.3f}", flush=True)
+        if saved.note:
+            print(f"bullet-therapy: {saved.note}", file=sys.stderr)
+        self._set_status(f"saved {path}" + (f" ({saved.note})" if saved.note else ""))
         self._refresh_controls()
         return True
 
@@ -985,7 +990,7 @@ class OperatorApp:
         self.protocol_phase = "trial"
         ok = self._begin_trial(overrides={"task": step.task, "participant": p.participant,
                                           "run": step.run, "out": str(p.sub_dir),
-                                          "seed": step.seed, "duration": None},
+                                          "seed": step.seed, "duration_s": None},
                                extra={"protocol": p.metadata(step)})
         if not ok:
             self._protocol_step = None
@@ -1142,40 +1147,35 @@ class OperatorApp:
             self.end_trial("operator (protocol stopped)")
         self._abandon_protocol("by the operator")
 
-    def _close_loop(self, loop):
-        for close in (getattr(loop.source, "close", None), getattr(loop.world, "close", None)):
-            try:
-                if close is not None:
-                    close()
-            except Exception:  # noqa: BLE001
-                pass
-
     def _teardown_trial(self):
-        if self.loop is not None:
-            self._close_loop(self.loop)
-        if self.audio is not None:
-            try:
-                self.audio.close()
-            except Exception:  # noqa: BLE001
-                pass
-        self.loop = self.driver = self.audio = None
+        if self.trial is not None:
+            self.trial.close()          # world, input, sink (the wav track is written on save)
+        self.trial = self.loop = self.driver = self.audio = None
         self._event_clock = None
 
     def quit(self):
-        """Ctrl+Q, or a window closed: save what is not saved, close everything, exit 0."""
+        """Ctrl+Q, a window closed, SIGINT or SIGTERM: save what is not saved, close
+        everything; exit 0 (130 / 143 after a signal), 4 if a trial could not be saved."""
+        from bullet_therapy.errors import EXIT_NOT_SAVED
+
         if self.closed:
             return
+        why = f"{self.signal_name}" if self.signal_name else "operator (quit)"
         if self.loop is not None and self.saved_path is None:
             if self.state in ("running", "paused"):
-                self.end_trial("operator (quit)")
+                self.end_trial(why)
             if self.saved_path is None and not self.save():
-                if self.autostart or not messagebox.askyesno(
-                        "Quit without saving?", f"The trial could not be saved ({self.last_error}). "
-                        "Quit anyway and lose it?", parent=self.root):
-                    if self.autostart:
-                        self.exit_status = 1
+                if self.autostart or self.signal_name or not messagebox.askyesno(
+                        "Quit without saving?", f"{self.save_error or self.last_error} "
+                        "Quit anyway (the journal stays for bullet-therapy recover)?", parent=self.root):
+                    if self.autostart or self.signal_name:
+                        self.exit_status = EXIT_NOT_SAVED
                     else:
                         return
+        if self.signal_status is not None and self.exit_status == 0:
+            self.exit_status = self.signal_status
+            if self.saved_paths:
+                print(f"bullet-therapy: {self.signal_name}: saved {self.saved_paths[-1]}", file=sys.stderr)
         self._destroy()
 
     def _destroy(self):
@@ -1333,7 +1333,7 @@ class OperatorApp:
                 if self.saved_path is None:
                     loop.protective_stop("internal error in the GUI")
                 else:
-                    loop.world.set_mode("compliant")
+                    loop.make_compliant()
             except Exception:  # noqa: BLE001
                 pass
             if self.state in ("running", "paused"):
@@ -1379,7 +1379,7 @@ class OperatorApp:
         self.map_view.set_state(alpha_hat, alpha_ref)
         self.map_view.set_trail(self.trail)
         self.ref_view.set_state(alpha_hat, alpha_ref)
-        phase = int(loop.task.phase(loop.tau)) if loop.task.n_phases else None
+        phase = loop.status()["phase"]
         for v in (self.map_view, self.ref_view):
             v.set_phase(phase)
         # between the steps of a protocol the participant is not asked for anything: an empty bar
@@ -1417,7 +1417,7 @@ class OperatorApp:
                                                  "press harder, they come faster.")
                 else:
                     self.participant.set_message("Press what you hear", "Match the button to the beep rate.")
-            elif loop.rate <= 0 and loop.config.mode == "therapy":
+            elif loop.status()["holding"]:
                 self.participant.set_message("The robot is holding", "It waits until the "
                                              "discomfort has passed.")
             else:
@@ -1433,7 +1433,7 @@ class OperatorApp:
         loop = self.loop
         if loop is None:
             return
-        rgb = loop.world.camera_image(*CAMERA_SIZE)
+        rgb = loop.camera_image(*CAMERA_SIZE)
         self._camera_photo.configure(data=ppm_bytes(rgb), format="PPM")
         if self.camera_label.cget("text"):
             self.camera_label.configure(text="")
@@ -1443,9 +1443,10 @@ class OperatorApp:
         if loop is None:
             return
         last = loop.last
-        st = loop.world.status()
+        status = loop.status()
+        st = status["robot"]
         ae = st.get("tracking_error_deg")
-        phase = int(loop.task.phase(loop.tau)) if loop.task.n_phases else None
+        phase = status["phase"]
         i, ir = last.get("intensity", math.nan), last.get("reference_intensity", math.nan)
         self.panel_state.update_values({
             "estimate": fmt_deg(last.get("alpha_hat")),
@@ -1457,7 +1458,7 @@ class OperatorApp:
         k = st.get("stiffness", (0, 0))
         err = float(np.max(np.abs(ae))) if ae is not None else math.nan
         margin = st.get("min_joint_margin_deg", math.nan)
-        rate = loop.rate
+        rate = status["task_rate"]
         clock = ("advancing" if rate == 1.0 else "holding" if rate == 0 else
                  "backing off" if rate < 0 else f"rate {rate:g}")
         if loop.stopped:
@@ -1513,14 +1514,31 @@ class OperatorApp:
 
     # ------------------------------------------------------------------ running
     def run(self):
-        """Tk's main loop until the windows close; returns the exit status."""
-        try:
-            self.root.mainloop()
-        except KeyboardInterrupt:
-            self.quit()
-        if not self.closed:
-            self.quit()
+        """Tk's main loop until the windows close; returns the exit status. SIGINT and SIGTERM
+        save the trial and quit (exit 130 / 143), as Ctrl+Q does."""
+        from bullet_therapy.trial import interrupts_end
+
+        with interrupts_end(self._signalled):
+            try:
+                self.root.mainloop()
+            except KeyboardInterrupt:
+                self._signalled("SIGINT")
+                self.quit()
+            if not self.closed:
+                self.quit()
         return self.exit_status
+
+    def _signalled(self, name):
+        """A signal arrived (Ctrl+C in the terminal, SIGTERM): quit from Tk's loop, saving."""
+        from bullet_therapy.errors import EXIT_SIGINT, EXIT_SIGTERM
+
+        self.signal_status = {"SIGINT": EXIT_SIGINT, "SIGTERM": EXIT_SIGTERM}.get(name, EXIT_SIGINT)
+        self.signal_name = name
+        if not self.closed:
+            try:
+                self.root.after(0, self.quit)
+            except (tk.TclError, RuntimeError):
+                pass
 
     def pump(self, seconds, until=None):
         """Process Tk events for ``seconds`` (tests, bench), or until ``until()`` is true."""

@@ -1,0 +1,394 @@
+"""One trial, from its typed description to its saved file: `TrialSpec` and `Trial`.
+
+`TrialSpec` is everything a trial is run with (task, arm, participant, run, seed, input,
+audio, timing, limits, output folder), built once: by the command line (`cli.spec_from_args`),
+by the GUI's set-up, by a study's plan. `Trial` is the one lifecycle around the session loop
+that every front end uses:
+
+1. ``Trial.open(spec)`` checks the output folder (a file, or not writable: refused before
+   anything runs) and settles the run number (an explicit ``run`` whose session file or live
+   journal exists is refused: nothing is ever overwritten), then opens the parts in order:
+   the task (and the operator's limits), the world, the input, the audio sink, the journal
+   (the recorder the loop writes its samples to), and the loop with all of them, so that the
+   first beep at session time 0 reaches the sink like every other;
+2. `Trial.begin` checks the path and settles the robot; `Trial.run` runs it as fast as it goes
+   or on the wall clock (the GUI drives `Trial.loop` from Tk's ``after()`` instead), and stops
+   early when asked (`Trial.interrupt`: Ctrl+C, SIGTERM, the operator's End trial);
+3. `Trial.save` writes the session file (and ``<stem>.wav`` with the wav sink): on a clash the
+   next free run, said so; a write that fails raises `NotSaved` naming what failed and where the
+   data is (the journal), and the data stays in memory for another try;
+4. `Trial.close` closes the world, the input and the sink.
+
+>>> spec = TrialSpec(task="A", seed=3)
+>>> spec.participant, spec.side, spec.audio
+('01', 'left', 'auto')
+>>> TrialSpec(task="A", run=0)
+Traceback (most recent call last):
+...
+bullet_therapy.errors.UsageError: run: expected a whole number >= 1 or None, got 0
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import signal
+import sys
+import tempfile
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .errors import NotSaved, UsageError
+from .session_file import SessionExistsError, sanitize_label, session_path, write_new_session, write_session
+
+__all__ = ["TrialSpec", "Trial", "Saved", "JournalRecorder", "check_out_dir", "open_input", "open_sink",
+           "interrupts_end",
+           "LIVE_AUDIO", "AUDIO_CHOICES"]
+
+LIVE_AUDIO = ("simpleaudio", "sounddevice")
+AUDIO_CHOICES = ("auto",) + LIVE_AUDIO + ("wav", "none")
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """What one trial is run with. Immutable: a variant is ``dataclasses.replace(spec, ...)``.
+
+    ``hold_timeout_s``: a discomfort hold longer than this ends the trial (None: the operator
+    decides, as in the GUI). ``extra``: metadata added to the session file (a study's or a
+    protocol's bookkeeping). ``volume`` of a live sink, 0-1.
+    """
+
+    task: str = "A"
+    side: str = "left"
+    participant: str = "01"
+    run: int | None = None
+    seed: int = 0
+    input: str = "sim"
+    audio: str = "auto"
+    t_s: float = 0.01
+    duration_s: float | None = None
+    realtime: bool = False
+    pybullet_gui: bool = False
+    discomfort_stop: float | None = None
+    hold_timeout_s: float | None = 5.0
+    rom: str | None = None
+    out: str = "runs"
+    operator: str = ""
+    notes: str = ""
+    volume: float = 1.0
+    extra: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if self.side not in ("left", "right"):
+            raise UsageError(f"side: expected left or right, got {self.side!r}")
+        if self.run is not None and not (isinstance(self.run, int) and not isinstance(self.run, bool)
+                                         and self.run >= 1):
+            raise UsageError(f"run: expected a whole number >= 1 or None, got {self.run!r}")
+        if self.audio not in AUDIO_CHOICES:
+            raise UsageError(f"audio: expected one of {', '.join(AUDIO_CHOICES)}, got {self.audio!r}")
+        try:
+            sanitize_label(self.participant, "participant")
+        except ValueError as e:
+            raise UsageError(f"--participant: {e}") from None
+
+    def replace(self, **changes):
+        return dataclasses.replace(self, **changes)
+
+
+@dataclass
+class Saved:
+    """What `Trial.save` wrote: the file, what it holds, and a note when the run moved."""
+
+    path: Path
+    arrays: dict
+    metadata: dict
+    note: str = ""
+
+
+def check_out_dir(out):
+    """The output folder, created if needed; BadInput (one line) if it is a file or not
+    writable, found before a trial runs."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out: {out}: is a file, not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=out, prefix=".write-test-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as e:
+        raise UsageError(f"--out: {out}: cannot write there ({e.strerror or e})") from None
+    return out
+
+
+def _refuse_taken_run(out, participant, label, run):
+    """An explicit run whose session file or live journal exists is refused: files set aside
+    (``.broken``, ``.stopped``) and side files (``.wav``, ``.csv``) do not count."""
+    path = session_path(out, participant, label, run)
+    for p in (path, path.with_suffix(".journal")):
+        if p.exists():
+            raise UsageError(f"--run {run}: {p} exists (a session is never overwritten; leave out "
+                             "--run for the next free run)")
+
+
+class Trial:
+    """The lifecycle of one trial; see the module docstring. Build it with `Trial.open`."""
+
+    def __init__(self, spec, loop, sink, realtime):
+        self.spec = spec
+        self.loop = loop
+        self.sink = sink
+        self.realtime = realtime
+        self.saved = None
+        self.interrupted = None           # "SIGINT", "SIGTERM", ... once asked to stop
+        self.wall_s = 0.0
+
+    @classmethod
+    def open(cls, spec, source=None, sink=None, accelerated_audio_note=True):
+        """Open a trial's parts in order (see the module docstring).
+
+        ``source``: an input source to use instead of the one ``spec.input`` names (the GUI's
+        keyboard and slider); ``sink``: an audio sink instead of the one ``spec.audio`` names.
+        Raises BadInput (one line) for anything wrong before the trial runs.
+        """
+        from .session import SessionConfig, TrialLoop
+        from .tasks import limit_task, load_task, parse_rom
+
+        out = check_out_dir(spec.out)
+        task = load_task(spec.task)
+        if spec.rom is not None:
+            task = limit_task(task, parse_rom(spec.rom), f"the operator's limits (--rom {spec.rom})")
+        if spec.run is not None:
+            _refuse_taken_run(out, spec.participant, task.label, spec.run)
+        # A reference task moves the arm; free mode lets the person move it (the compliant
+        # functionality test); familiarisation holds the start pose while they listen.
+        mode = "hold" if task.familiarisation else "therapy" if task.has_reference else "compliant"
+        if spec.duration_s is not None and (task.has_reference or task.familiarisation):
+            raise UsageError("bullet-therapy: --duration is for free mode; a task runs its own path")
+        opened = []
+        try:
+            if source is None:
+                source = open_input(spec)
+                opened.append(source)
+            realtime = spec.realtime or spec.pybullet_gui or source.name != "sim"
+            if sink is None:
+                sink, realtime = open_sink(spec.audio, realtime, spec.volume, accelerated_audio_note)
+                opened.append(sink)
+            config = SessionConfig(participant=spec.participant, run=spec.run, side=spec.side,
+                                   seed=spec.seed, input=source.name, audio=sink.name, t_s=spec.t_s,
+                                   operator=spec.operator, notes=spec.notes, duration_s=spec.duration_s,
+                                   mode=mode, discomfort_stop=spec.discomfort_stop,
+                                   hold_timeout_s=spec.hold_timeout_s, extra=dict(spec.extra))
+            from .world import TherapyWorld  # PyBullet is heavy: imported only when a trial runs
+
+            # The trial's seed drives the simulated participant; the world's only picks IK
+            # restarts for its posture before settling (which re-solves it from the checked
+            # path), so it is fixed, and a new world for the same set-up is quick.
+            world = TherapyWorld(side=spec.side, gui=spec.pybullet_gui, seed=0)
+            opened.append(world)
+            loop = TrialLoop(task, world, source, config, audio=sink, recorder=JournalRecorder(out))
+        except BaseException:
+            for part in reversed(opened):
+                _close_quietly(part)
+            raise
+        return cls(spec, loop, sink, realtime)
+
+    # -- running ------------------------------------------------------------------------
+    def begin(self):
+        """Check the path, settle the robot at the start pose, log t = 0 (the first beep)."""
+        self.loop.begin()
+
+    def interrupt(self, why):
+        """Stop at the next sample, as the operator's End trial does (saved; ``why`` is logged)."""
+        if self.interrupted is None:
+            self.interrupted = str(why)
+        if not self.loop.done:
+            self.loop.end(str(why))
+
+    def run(self, progress=None, step_s=0.1):
+        """Run to the end (or to an `interrupt`): as fast as it goes, or on the wall clock when
+        ``realtime``; ``progress(fraction)`` after every ``step_s`` of session time."""
+        loop = self.loop
+        wall0 = time.perf_counter()
+        self.sink.start(wall0)
+        step = max(1, int(round(step_s / loop.config.t_s)))
+        while not loop.done:
+            loop.advance(step)
+            if self.realtime:
+                ahead = loop.t - (time.perf_counter() - wall0)
+                if ahead > 0:
+                    time.sleep(ahead)
+            if progress is not None:
+                progress(loop.progress)
+        self.wall_s = time.perf_counter() - wall0
+
+    # -- saving -------------------------------------------------------------------------
+    def save(self):
+        """Write the session file (once; again after a failed try). Returns `Saved`.
+
+        The file takes the run its journal reserved; if that name was taken meanwhile, the
+        next free run (the note says so). A write that fails raises `NotSaved`: the data
+        stays in memory (call again) and in the journal, whose path the message names.
+        """
+        if self.saved is not None:
+            return self.saved
+        loop = self.loop
+        arrays, metadata = loop.result()
+        rec = loop.recorder
+        try:
+            rec.flush(loop)
+        except OSError:
+            pass                   # the journal is best effort; the file below is the point
+        want = rec.path.with_suffix(".npz") if rec.path is not None else None
+        note = ""
+        try:
+            try:
+                if want is None:
+                    raise SessionExistsError(loop.config.participant, None, "no journal")
+                path = write_session(want, arrays, metadata)
+            except SessionExistsError:
+                path = write_new_session(self.spec.out, loop.config.participant, loop.task.label,
+                                         arrays, metadata)
+                if want is not None:
+                    note = f"{want.name} appeared meanwhile: saved as {path.name} instead"
+            if self.sink.name == "wav":
+                duration = float(arrays["t"][-1]) if len(arrays["t"]) else 0.0
+                self.sink.save(path.with_suffix(".wav"), duration)   # sample 0 = session time 0
+        except OSError as e:
+            kept = (f"the data is kept in {rec.path} (bullet-therapy recover {rec.path})"
+                    if rec.path is not None and rec.path.exists() else "the data is kept in memory only")
+            raise NotSaved(f"bullet-therapy: could not write the session file in {self.spec.out} "
+                           f"({e.strerror or e}); {kept}") from None
+        rec.close(remove=True)
+        self.saved = Saved(path, arrays, metadata if path == want else {**metadata, "run": _run_of(path)},
+                           note)
+        return self.saved
+
+    def close(self):
+        """Close the world, the input and the sink (also after a failure)."""
+        duration = self.loop.t
+        _close_quietly(self.loop.world)
+        _close_quietly(self.loop.source)
+        try:
+            self.sink.close(duration)
+        except Exception:  # noqa: BLE001 - closing must never hide what happened before
+            pass
+        self.loop.recorder.close(remove=False)
+
+
+def _run_of(path):
+    from .session_file import parse_session_name
+
+    parsed = parse_session_name(Path(path).name)
+    return parsed[2] if parsed else None
+
+
+def _close_quietly(part):
+    close = getattr(part, "close", None)
+    if close is not None:
+        try:
+            close()
+        except Exception:  # noqa: BLE001
+            pass
+
+
+@contextmanager
+def interrupts_end(on_signal):
+    """While inside, SIGINT and SIGTERM call ``on_signal(name)`` instead of killing the process
+    (the caller ends its trial at the next sample and saves it); the old handlers come back
+    afterwards."""
+    old = {}
+
+    def handler(signum, frame):
+        on_signal(signal.Signals(signum).name)
+
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        try:
+            old[sig] = signal.signal(sig, handler)
+        except ValueError:         # not the main thread: nothing to install
+            pass
+    try:
+        yield
+    finally:
+        for sig, h in old.items():
+            signal.signal(sig, h)
+
+
+def open_input(spec):
+    """The input source ``spec.input`` names. The keyboard and the slider live in the GUI's
+    windows (it hands them to `Trial.open`), so on its own a trial takes the simulated
+    participant or a board."""
+    if spec.input == "sim":
+        from .inputs import SimInput
+
+        return SimInput(seed=spec.seed)
+    if spec.input.startswith("serial:"):
+        from .potentiometer import PotentiometerInput
+
+        return PotentiometerInput(spec.input)
+    raise UsageError(f"bullet-therapy: --input {spec.input}: the keyboard and the slider are in the "
+                     "GUI's windows (bullet-therapy gui, with a display); a headless trial "
+                     "takes --input sim or serial:PORT")
+
+
+def open_sink(choice, realtime, volume=1.0, note=True):
+    """The audio sink for ``choice`` and whether the trial must then run on the wall clock;
+    says on stderr, in one line, when sound falls back to none and why.
+
+    Beeps played faster than real time mean nothing, so an accelerated trial takes ``auto``
+    as ``none``, and naming a live backend makes the trial run in real time.
+    """
+    from .audio import open_audio
+
+    if choice == "auto" and not realtime:
+        if note:
+            print("audio: a headless trial runs faster than real time, so the beeps are scheduled "
+                  "and logged only (--realtime to hear them, --audio wav for a track)", file=sys.stderr)
+        choice = "none"
+    sink, message = open_audio(choice, volume=volume)
+    if message:
+        print(message, file=sys.stderr)
+    return sink, realtime or sink.name in LIVE_AUDIO
+
+
+class JournalRecorder:
+    """Where the session loop's samples go while it runs: an append-only journal in ``out``
+    (`bullet_therapy.journal`), at least every second of session time, so that a kill loses
+    about a second. The loop hands it what it logged; it owns the file."""
+
+    def __init__(self, out):
+        self.out = Path(out)
+        self.journal = None
+        self._done = [0, 0, 0]           # samples, onsets, events already written
+
+    @property
+    def path(self):
+        return None if self.journal is None else self.journal.path
+
+    def open(self, loop):
+        """Create the journal (reserving the run number) when the trial begins; returns the run."""
+        from .journal import Journal
+        from .session import SAMPLE_COLUMNS
+
+        self.journal = Journal.create(
+            self.out, loop.config.participant, loop.task.label,
+            {"metadata": loop.metadata(), "task": loop.task.to_dict(),
+             "n_columns": sum(SAMPLE_COLUMNS.values())}, sum(SAMPLE_COLUMNS.values()),
+            run=loop.config.run)
+        return self.journal.run
+
+    def flush(self, loop):
+        """Append what the loop logged since the last flush."""
+        if self.journal is None or self.journal.closed:
+            return
+        rows, onsets, events, done = loop.logged_since(self._done)
+        self.journal.append(rows, onsets, events)
+        self._done = done
+
+    def close(self, remove=False):
+        if self.journal is not None:
+            self.journal.close(remove=remove)
+
+

@@ -1,0 +1,262 @@
+"""The one trial lifecycle (bullet_therapy.trial): every front end's first beep reaches its
+sink, a finished trial is never lost (run clashes, signals, a full disk, a bad --out), and
+recover assembles what it can. Real trials, a real tmpfs for the full disk, real signals."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import wave
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.ndimage import maximum_filter1d
+
+from bullet_therapy.errors import NotSaved, UsageError
+from bullet_therapy.session_file import read_session
+from bullet_therapy.trial import Trial, TrialSpec
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture
+def short_task(tmp_path):
+    """A 5 s task through a cloud: beeps speed up, the participant presses."""
+    path = tmp_path / "short.json"
+    path.write_text(json.dumps({
+        "name": "short", "start_deg": [0, 40, 90], "waypoints_deg": [[0, 40, 90], [0, 56, 90]],
+        "speed_deg_s": 4.0, "clouds": [{"center_deg": [0, 48, 90], "intensity": 0.9}]}))
+    return str(path)
+
+
+def wav_onsets(path):
+    """Beep onsets (s) recovered from a WAV's samples: where the envelope rises."""
+    with wave.open(str(path), "rb") as w:
+        rate = w.getframerate()
+        x = np.frombuffer(w.readframes(w.getnframes()), dtype="<i2").astype(float)
+    env = maximum_filter1d(np.abs(x), size=int(rate / 1000) | 1)
+    on = np.flatnonzero(env > 0.05 * env.max())
+    starts = np.r_[on[0], on[np.flatnonzero(np.diff(on) > int(0.005 * rate)) + 1]]
+    return starts / rate
+
+
+def assert_wav_matches(npz):
+    s = read_session(npz)
+    found = wav_onsets(Path(npz).with_suffix(".wav"))
+    logged = s.beep_onsets[s.beep_onsets < float(s.t[-1]) - 0.3]     # beeps the track holds whole
+    assert logged[0] == 0.0
+    assert len(found) >= len(logged)
+    # the 5 ms fade-in puts the envelope's threshold crossing a fraction of a ms after the onset
+    np.testing.assert_allclose(found[: len(logged)], logged, atol=0.003)
+
+
+# --------------------------------------------------------------------------- the first beep
+
+def test_headless_wav_holds_every_beep_from_the_first(tmp_path, short_task):
+    r = subprocess.run([sys.executable, str(ROOT / "run_app.py"), "trial", "--headless", "--task", short_task,
+                        "--audio", "wav", "--out", str(tmp_path / "runs")],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    assert_wav_matches(tmp_path / "runs" / "sub-01_task-short_run-1.npz")
+
+
+def test_study_wav_holds_every_beep_from_the_first(tmp_path, short_task):
+    out = tmp_path / "study"
+    r = subprocess.run([sys.executable, str(ROOT / "run_app.py"), "study", "--participants", "1",
+                        "--repetitions", "1", "--tasks", short_task, "--audio", "wav", "--out", str(out)],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    assert_wav_matches(out / "sub-01" / "sub-01_task-short_run-1.npz")
+    assert_wav_matches(out / "sub-01" / "sub-01_task-fam_run-1.npz")
+
+
+def test_gui_wav_holds_every_beep_from_the_first(xdisplay, tmp_path, short_task):
+    import tkinter as tk
+
+    from bullet_therapy.gui.operator_window import OperatorApp
+
+    spec = TrialSpec(task=short_task, audio="wav", out=str(tmp_path / "runs"))
+    app = OperatorApp(spec, root=tk.Tk(className="bullet_therapy"), autostart=True)
+    try:
+        assert app.pump(30, until=lambda: app.saved_path is not None), app.last_error
+    finally:
+        app.quit()
+    assert_wav_matches(app.saved_path)
+
+
+# --------------------------------------------------------------------------- never lost
+
+def test_an_explicit_run_that_exists_is_refused_before_anything_runs(tmp_path, short_task):
+    out = tmp_path / "runs"
+    out.mkdir()
+    (out / "sub-01_task-short_run-1.npz").write_bytes(b"a trial")
+    t0 = time.perf_counter()
+    r = subprocess.run([sys.executable, str(ROOT / "run_app.py"), "trial", "--headless", "--task", short_task,
+                        "--run", "1", "--audio", "none", "--out", str(out)],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and r.stdout == ""
+    assert len(r.stderr.strip().splitlines()) == 1 and "--run 1" in r.stderr and "exists" in r.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["sub-01_task-short_run-1.npz"]   # nothing run
+    assert time.perf_counter() - t0 < 20
+    # a run set aside (.broken) or a side file does not count: the study's redo still works
+    (out / "sub-01_task-short_run-1.npz").rename(out / "sub-01_task-short_run-1.npz.broken")
+    (out / "sub-01_task-short_run-1.wav").write_bytes(b"")
+    trial = Trial.open(TrialSpec(task=short_task, run=1, audio="none", out=str(out)))
+    trial.close()
+    # a live journal of the run counts
+    (out / "sub-01_task-short_run-1.journal").write_bytes(b"BTJ1")
+    with pytest.raises(UsageError, match="journal"):
+        Trial.open(TrialSpec(task=short_task, run=1, audio="none", out=str(out)))
+
+
+def test_a_clash_at_save_time_takes_the_next_run_and_says_so(tmp_path, short_task):
+    out = tmp_path / "runs"
+    trial = Trial.open(TrialSpec(task=short_task, audio="none", out=str(out)))
+    try:
+        trial.begin()
+        trial.run()
+        # another program writes run 1 while this trial runs (its journal has reserved it)
+        (out / "sub-01_task-short_run-1.npz").write_bytes(b"someone else's")
+        saved = trial.save()
+    finally:
+        trial.close()
+    assert saved.path.name == "sub-01_task-short_run-2.npz" and "run-1" in saved.note
+    assert read_session(saved.path).metadata["run"] == 2
+    assert not list(out.glob("*.journal"))
+
+
+@pytest.mark.parametrize("sig, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+def test_a_signal_ends_a_headless_trial_saved(tmp_path, short_task, sig, status):
+    out = tmp_path / "runs"
+    proc = subprocess.Popen([sys.executable, str(ROOT / "run_app.py"), "trial", "--headless", "--task",
+                             short_task, "--realtime", "--audio", "none", "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    journal = out / "sub-01_task-short_run-1.journal"
+    end = time.time() + 60
+    while not journal.exists() and time.time() < end:
+        time.sleep(0.05)
+    time.sleep(1.0)                    # a second of the trial on the wall clock
+    proc.send_signal(sig)
+    stdout, stderr = proc.communicate(timeout=60)
+    assert proc.returncode == status, stderr
+    path = out / "sub-01_task-short_run-1.npz"
+    assert str(path) in stderr and signal.Signals(sig).name in stderr
+    assert len(stdout.strip().splitlines()) == 1
+    s = read_session(path)
+    assert 0.5 < float(s.t[-1]) < 4.0            # ended early, not at the 5 s end of the path
+    assert any(e["kind"] == "trial_ended" and signal.Signals(sig).name in e["detail"] for e in s.events)
+    assert not journal.exists()
+
+
+@pytest.fixture
+def tiny_disk(tmp_path):
+    """A real 3 MB tmpfs (root only); yields (folder, fill) where fill() takes every free byte."""
+    mnt = tmp_path / "disk"
+    mnt.mkdir()
+    r = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=3m", "tmpfs", str(mnt)], capture_output=True)
+    if r.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here ({r.stderr.decode().strip()})")
+
+    def fill():
+        with open(mnt / "filler", "wb") as f:
+            try:
+                while True:
+                    f.write(b"\0" * 65536)
+                    f.flush()
+            except OSError:
+                pass
+
+    try:
+        yield mnt, fill
+    finally:
+        subprocess.run(["umount", "-l", str(mnt)], capture_output=True)
+
+
+def test_a_full_disk_keeps_the_data_and_says_where(tiny_disk, short_task):
+    mnt, fill = tiny_disk
+    trial = Trial.open(TrialSpec(task=short_task, audio="none", out=str(mnt / "runs")))
+    try:
+        trial.begin()
+        trial.run()
+        fill()
+        with pytest.raises(NotSaved) as info:
+            trial.save()
+        msg = str(info.value)
+        assert "\n" not in msg and str(mnt / "runs") in msg and "journal" in msg and "recover" in msg
+        assert trial.saved is None and not list((mnt / "runs").glob("*.npz"))
+        (mnt / "filler").unlink()               # room again: the same data saves
+        saved = trial.save()
+    finally:
+        trial.close()
+    s = read_session(saved.path)
+    assert float(s.t[-1]) == pytest.approx(trial.loop.duration_s, abs=0.011)
+
+
+def test_a_full_disk_at_the_command_line_is_exit_4(tiny_disk, short_task, monkeypatch, capsys):
+    from bullet_therapy import app
+
+    mnt, fill = tiny_disk
+    real_run = Trial.run
+
+    def run_then_fill(self, *a, **k):
+        real_run(self, *a, **k)
+        fill()
+
+    monkeypatch.setattr(Trial, "run", run_then_fill)
+    status = app.run_trial(TrialSpec(task=short_task, audio="none", out=str(mnt / "runs")))
+    err = capsys.readouterr().err.strip().splitlines()
+    assert status == 4
+    assert "could not write the session file" in err[-1] and "journal" in err[-1]
+    assert "saved" not in err[-1].split(";")[0]
+    assert list((mnt / "runs").glob("*.journal"))          # the data is there to recover
+
+
+def test_a_bad_out_is_refused_before_the_trial_runs(tmp_path, short_task):
+    a_file = tmp_path / "notes.txt"
+    a_file.write_text("x")
+    for out in (a_file, a_file / "runs"):
+        r = subprocess.run([sys.executable, str(ROOT / "run_app.py"), "trial", "--headless", "--task",
+                            short_task, "--audio", "none", "--out", str(out)],
+                           capture_output=True, text=True, timeout=120)
+        assert r.returncode == 2 and "Traceback" not in r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1 and r.stderr.startswith("--out:")
+
+
+def test_recover_out_assembles_the_good_journals_and_names_the_bad(tmp_path, short_task):
+    runs = tmp_path / "runs"
+    for run in (1, 2):
+        trial = Trial.open(TrialSpec(task=short_task, audio="none", out=str(runs), run=run))
+        trial.begin()
+        trial.loop.advance(150)
+        trial.loop.recorder.flush(trial.loop)      # a kill now would leave this journal
+        trial.loop.world.close()
+    (runs / "sub-01_task-short_run-3.journal").write_bytes(b"BTJ1garbage")
+    safe = tmp_path / "elsewhere"
+    r = subprocess.run([sys.executable, str(ROOT / "run_app.py"), "recover", str(runs), "--out", str(safe)],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2
+    assert sorted(Path(p).name for p in r.stdout.split()) == ["sub-01_task-short_run-1.npz",
+                                                               "sub-01_task-short_run-2.npz"]
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "run-3.journal" in lines[0] and "Traceback" not in r.stderr
+    for run in (1, 2):
+        assert read_session(safe / f"sub-01_task-short_run-{run}.npz").n_samples == 151
+        assert (runs / f"sub-01_task-short_run-{run}.journal").exists()   # left in place with --out
+
+
+def test_session_files_honour_the_umask(tmp_path, short_task):
+    old = os.umask(0o022)
+    try:
+        trial = Trial.open(TrialSpec(task=short_task, audio="none", out=str(tmp_path)))
+        try:
+            trial.begin()
+            trial.run()
+            saved = trial.save()
+        finally:
+            trial.close()
+    finally:
+        os.umask(old)
+    assert saved.path.stat().st_mode & 0o777 == 0o644
