@@ -78,5 +78,5 @@ def run_export(args, stream=None):
         raise UsageError("bullet-therapy export: say which format: --csv")
     target = export_csv(args.file)
     s_rows = sum(1 for _ in open(target, encoding="utf-8")) - 1
-    print(f"{target}  {s_rows} samples x {len(CSV_COLUMNS)} columns", file=sys.stdout)
+    print(f"{target}  {s_rows} samples x {len(CSV_COLUMNS)} columns", file=stream or sys.stdout)
     return EXIT_OK

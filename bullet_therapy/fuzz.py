@@ -154,7 +154,7 @@ def _sample_session(path):
     return write_session(path, arrays, example_metadata(participant="01", task="A", run=1))
 
 
-def _corrupt(good, rng, tmp):
+def _corrupt(good, rng):
     r = rng.random()
     if r < 0.25:
         data = bytearray(good)
@@ -195,7 +195,7 @@ def fuzz_session_files(cases, seed=0):
         good = Path(_sample_session(Path(tmp) / "good.npz")).read_bytes()
         path = Path(tmp) / "sub-01_task-A_run-2.npz"
         for _ in range(cases):
-            path.write_bytes(_corrupt(good, rng, tmp))
+            path.write_bytes(_corrupt(good, rng))
             try:
                 read_session(path)
                 out.accepted += 1

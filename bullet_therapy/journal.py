@@ -172,8 +172,8 @@ def recover(path, out=None):
     except (KeyError, TypeError, ValueError, AttributeError, TaskError) as e:
         raise JournalError(f"{path}: damaged header ({type(e).__name__}: {e})") from None
     if n_cols != sum(SAMPLE_COLUMNS.values()) or samples.shape[1:] != (n_cols,):
-        raise JournalError(f"{path}: header: n_columns {n_cols} is not this version's "
-                           f"{sum(SAMPLE_COLUMNS.values())}")
+        raise JournalError(f"{path}: header: n_columns {n_cols}, but a sample has "
+                           f"{sum(SAMPLE_COLUMNS.values())} values")
     columns, col = {}, 0
     for key, n in SAMPLE_COLUMNS.items():
         block = samples[:, col:col + n]

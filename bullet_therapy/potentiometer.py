@@ -683,7 +683,7 @@ def _median(values):
     return v[n // 2] if n % 2 else (v[n // 2 - 1] + v[n // 2]) / 2
 
 
-def _collect(source, seconds, what, out):
+def _collect(source, seconds, what):
     start = time.monotonic()
     time.sleep(seconds)
     values = [r[2] for r in source.recent(since=start)]
@@ -727,7 +727,7 @@ def calibrate(port, *, prompt=None, out=None, collect_s=1.0, settle_s=0.2, min_s
             prompt(text)
             time.sleep(settle_s)
             say(f"  reading the {what} for {collect_s:g} s: hold still ...")
-            value, spread, n = _collect(src, collect_s, what, out)
+            value, spread, n = _collect(src, collect_s, what)
             if spread > max_spread:
                 raise BadInput(f"{src.name}: the {what} readings moved by {spread} counts (more "
                                f"than {max_spread}); hold the button still and calibrate again")

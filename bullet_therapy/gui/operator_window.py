@@ -44,7 +44,8 @@ from bullet_therapy.errors import BadInput
 from .map_view import MapView, Trail, View, ppm_bytes
 from .participant_window import ParticipantWindow
 from .protocol import DEFAULT_REPETITIONS, DEFAULT_TASKS, Protocol, set_aside
-from .runner import RateMeter, RealtimeDriver
+from .controller import TrialController
+from .runner import RateMeter
 from .widgets import InfoPanel, InputBar, Lamp, StripChart, fmt_deg
 
 __all__ = ["OperatorApp", "TASK_CHOICES", "INPUT_CHOICES", "AUDIO_CHOICES"]
@@ -79,24 +80,27 @@ class OperatorApp:
     (Tk's main loop) or, in tests, `pump` for a while. ``exit_status`` is what `run` returns.
     """
 
+    # What the window shows of its trial comes from the controller.
+    trial = property(lambda self: self.ctl.trial)
+    loop = property(lambda self: self.ctl.loop)
+    driver = property(lambda self: self.ctl.driver)
+    audio = property(lambda self: self.ctl.sink)
+    saved_path = property(lambda self: self.ctl.saved_path)
+    saved_paths = property(lambda self: self.ctl.saved_paths)
+    save_error = property(lambda self: self.ctl.save_error)
+
     def __init__(self, spec, root=None, autostart=False):
         self.args = spec
         self.autostart = bool(autostart)
-        self.trial = None
-        self.save_error = None
+        self.ctl = TrialController(on_sample=self._on_sample)
         self.signal_name = None         # "SIGINT" / "SIGTERM" once one arrived
         self.signal_status = None
         self.root = root if root is not None else tk.Tk(className="bullet_therapy")
         self.root.title("bullet_therapy - operator")
         self.exit_status = 0
         self.closed = False
-        self.loop = None
-        self.driver = None
         self.source = None
-        self.audio = None
         self.state = "idle"
-        self.saved_path = None
-        self.saved_paths = []
         self.last_error = None
         self.view = View("layer", 0.0, 40.0)
         self.trail = Trail(spacing_deg=5.0)
@@ -717,20 +721,15 @@ class OperatorApp:
         self._set_status("preparing: checking the path and settling the robot at the start pose ...")
         self.participant.set_message("Please wait: the robot is getting ready.")
         self.root.update_idletasks()
-        from bullet_therapy.trial import Trial
-
-        trial = source = None
+        source = None
         try:
             args = self._trial_args(task, overrides)
             if extra:
                 args = args.replace(extra={**args.extra, **extra})
             source = self._make_source(args)
-            trial = Trial.open(args, source=source, sink=self._open_audio(args))
-            trial.begin()
+            self.ctl.open(args, source=source, sink=self._open_audio(args))
         except (BadInput, ValueError, OSError) as e:
-            if trial is not None:
-                trial.close()
-            elif source is not None:
+            if source is not None:
                 source.close()
             self.state = "idle"
             self._refresh_controls()
@@ -739,12 +738,8 @@ class OperatorApp:
                 self.exit_status = 2
                 self.root.after(10, self._destroy)
             return False
-        self.trial = trial
-        self.loop = loop = trial.loop
-        self.audio = trial.sink
-        self.saved_path = None
+        loop = self.loop
         self.trial_args = args
-        self.driver = RealtimeDriver(loop, on_sample=self._on_sample)
         from bullet_therapy.button_inputs import EventClock
         self._event_clock = EventClock(clock=self.driver.session_now)
         self.trail.clear()
@@ -777,14 +772,13 @@ class OperatorApp:
             self.root.focus_force()
         # Draw everything once (first layouts, the first 3-D frame) before the clock starts,
         # so that session time 0 is not already late.
-        self._draw_frame(force=True)
+        self._draw_frame()
         if self.var_camera.get() and not args.pybullet_gui:
             self._draw_camera()
         self.root.update_idletasks()
-        self.driver.start()
         # The first beep was scheduled at t = 0 when the trial began: binding session time 0
         # to the wall clock now plays it, and every one after it, on time.
-        self.audio.start(session_t0=self.driver.wall0)
+        self.ctl.go()
         self._next_frame = self._next_camera = self._next_panel = 0.0
         return True
 
@@ -808,32 +802,21 @@ class OperatorApp:
         if self.driver is None:
             return
         if self.state == "running":
-            self.driver.pause()
-            if self.loop.paused:
+            if self.ctl.pause():
                 self.state = "paused"
-                if self.audio is not None:
-                    self.audio.mute(True)
         elif self.state == "paused":
-            self.driver.resume()
-            if not self.loop.paused:
+            if self.ctl.resume():
                 self.state = "running"
                 # the session clock stood still: learn the X clock's offset afresh
                 from bullet_therapy.button_inputs import EventClock
                 self._event_clock = EventClock(clock=self.driver.session_now)
-                if self.audio is not None:
-                    # re-bind session time to the wall clock: the session clock stood still
-                    self.audio.start(session_t0=self.driver.due_wall(0))
-                    self.audio.mute(False)
         self._refresh_controls()
 
     def end_trial(self, reason="operator"):
         """End the running trial now (the robot holds where it is) and save it."""
         if self.state not in ("running", "paused") or self.loop is None:
             return
-        loop = self.loop
-        if not loop.done:
-            loop.end(f"by the {reason}")
-        self.driver.finish()
+        self.ctl.end(reason)
         self._trial_over()
 
     def protective_stop(self):
@@ -843,10 +826,7 @@ class OperatorApp:
         if loop is None:
             self._set_status("protective stop: no trial (the robot is not moving)")
             return
-        if self.saved_path is None:
-            loop.protective_stop("operator")
-        else:
-            loop.make_compliant()                 # after a saved trial: nothing more to log
+        self.ctl.protective_stop("operator")      # after a saved trial the robot just lets go
         self._set_status("PROTECTIVE STOP: the robot is compliant; the data is kept")
         if self.state in ("running", "paused"):
             self._trial_over()
@@ -856,11 +836,6 @@ class OperatorApp:
         """The trial has ended (path done, stop, protective stop, hold timeout): save it."""
         loop = self.loop
         self.state = "ended"
-        if self.audio is not None:
-            try:
-                self.audio.close()
-            except Exception:  # noqa: BLE001
-                pass
         why = "PROTECTIVE STOP" if loop.stopped else (f"ended: {loop.ended}" if loop.ended else "done")
         self.save()
         if loop.stopped:
@@ -875,7 +850,7 @@ class OperatorApp:
                 self._set_status(f"{why}: saved {self.saved_path}")
         if self._protocol_step is not None:
             self._protocol_trial_over(loop)
-        self._draw_frame(force=True)
+        self._draw_frame()
         self._refresh_controls()
 
     def save(self):
@@ -891,16 +866,12 @@ class OperatorApp:
         from bullet_therapy.errors import NotSaved
 
         try:
-            saved = self.trial.save()
+            saved = self.ctl.save()
         except NotSaved as e:           # the data is kept (memory, journal): the operator can retry
-            self.save_error = str(e)
             self._report(str(e), title="Not saved")
             self._refresh_controls()
             return False
-        self.save_error = None
         path, arrays = saved.path, saved.arrays
-        self.saved_path = path
-        self.saved_paths.append(path)
         score = float(arrays["intensity_score"])
         mscore = float(arrays["map_score"])
         print(f"{path}  duration {float(arrays['t'][-1]) if len(arrays['t']) else 0.0:.1f} s  "
@@ -1059,8 +1030,8 @@ class OperatorApp:
                 self._report(f"protocol: cannot set {saved.name} aside to repeat the step: {e}")
                 moved = None
             if moved is not None:
-                self.saved_paths = [moved if q == saved else q for q in self.saved_paths]
-                self.saved_path = moved
+                self.ctl.saved_paths[:] = [moved if q == saved else q for q in self.ctl.saved_paths]
+                self.ctl.saved.path = moved
                 note = f"the stopped trial is kept as {moved.name}; the step runs again"
         self._protocol_break(note)
 
@@ -1148,9 +1119,7 @@ class OperatorApp:
         self._abandon_protocol("by the operator")
 
     def _teardown_trial(self):
-        if self.trial is not None:
-            self.trial.close()          # world, input, sink (the wav track is written on save)
-        self.trial = self.loop = self.driver = self.audio = None
+        self.ctl.close()                # world, input, sink (the wav track is written on save)
         self._event_clock = None
 
     def quit(self):
@@ -1284,8 +1253,8 @@ class OperatorApp:
             self._repaint[kind] = 0.8 * self._repaint[kind] + 0.2 * min(gap, 0.05)
             self._after_heavy = None
         if d is not None:
-            ran = d.tick(lookahead_s=LOOKAHEAD_S)
-            if self.state in ("running", "paused") and (self.loop.done or d.ended):
+            ran, over = self.ctl.tick(lookahead_s=LOOKAHEAD_S)
+            if over and self.state in ("running", "paused"):
                 self._trial_over()
             if ran and self.loop is not None:
                 # fast path: the participant's input reaches the screen within a sample
@@ -1330,10 +1299,7 @@ class OperatorApp:
         loop = self.loop
         if loop is not None:
             try:
-                if self.saved_path is None:
-                    loop.protective_stop("internal error in the GUI")
-                else:
-                    loop.make_compliant()
+                self.ctl.protective_stop("internal error in the GUI")
             except Exception:  # noqa: BLE001
                 pass
             if self.state in ("running", "paused"):
@@ -1342,7 +1308,7 @@ class OperatorApp:
                     self.save()
                 except Exception:  # noqa: BLE001
                     pass
-            self.driver = None       # no more physics from a broken tick
+            self.ctl.driver = None   # no more physics from a broken tick
         if self.protocol is not None:
             self._protocol_step = None
             self._abandon_protocol("an internal error")
@@ -1353,7 +1319,7 @@ class OperatorApp:
         self._refresh_controls()
 
     # ------------------------------------------------------------------ drawing
-    def _draw_frame(self, force=False):
+    def _draw_frame(self):
         loop, d = self.loop, self.driver
         self.frames.hit()
         if loop is None:

@@ -1,0 +1,162 @@
+"""The operator window's logic about its trial, without Tk: what the window forwards events to.
+
+One trial at a time goes through the one lifecycle (`bullet_therapy.trial.Trial`), paced to the
+wall clock by `runner.RealtimeDriver`. The controller holds the trial's state (``idle``,
+``running``, ``paused``, ``ended``), makes the operator's calls (pause, resume, end, protective
+stop, save) in the right order on the loop, the driver and the sink, and never drops a trial:
+`save` writes once, a failed write leaves the data in memory (and in the journal) for another
+try, and `close` is safe at any time. The window (`operator_window.OperatorApp`) only draws what
+it shows and forwards the buttons and keys; a test drives the controller with a fake clock.
+
+>>> c = TrialController()
+>>> c.state, c.loop is None
+('idle', True)
+"""
+
+from __future__ import annotations
+
+import time
+
+from bullet_therapy.errors import NotSaved
+from bullet_therapy.trial import Trial
+
+from .runner import RealtimeDriver
+
+__all__ = ["TrialController"]
+
+
+class TrialController:
+    """The trial behind the operator window. ``clock``: the wall clock (tests pass a fake one);
+    ``on_sample(loop)``: called after every sample (the window's trail and strip chart)."""
+
+    def __init__(self, clock=time.perf_counter, on_sample=None):
+        self.clock = clock
+        self.on_sample = on_sample
+        self.trial = None
+        self.driver = None
+        self.state = "idle"
+        self.saved = None            # trial.Saved of the current trial, once written
+        self.save_error = None       # the one-line reason the last save failed
+        self.saved_paths = []        # every file written, in order
+
+    # -- what the window reads ------------------------------------------------------------
+    @property
+    def loop(self):
+        return None if self.trial is None else self.trial.loop
+
+    @property
+    def sink(self):
+        return None if self.trial is None else self.trial.sink
+
+    @property
+    def saved_path(self):
+        return None if self.saved is None else self.saved.path
+
+    @property
+    def active(self):
+        """A trial is running or paused."""
+        return self.state in ("running", "paused")
+
+    # -- the operator's calls -------------------------------------------------------------
+    def open(self, spec, source=None, sink=None):
+        """Open and begin a trial (the path checked, the robot settled, sample 0 logged); the
+        clock starts with `go`. Raises BadInput / ValueError / OSError (nothing left open)."""
+        self.close()
+        trial = Trial.open(spec, source=source, sink=sink)
+        try:
+            trial.begin()
+        except BaseException:
+            trial.close()
+            raise
+        self.trial = trial
+        self.saved = None
+        self.save_error = None
+        self.driver = RealtimeDriver(trial.loop, clock=self.clock, on_sample=self.on_sample)
+        self.state = "running"
+        return trial
+
+    def go(self):
+        """Session time 0 is now: the driver's clock and the sink's (the first beep, scheduled
+        at t = 0 when the trial began, plays now)."""
+        self.driver.start()
+        self.sink.start(session_t0=self.driver.wall0)
+
+    def tick(self, lookahead_s=0.0):
+        """Run the samples due now; returns ``(samples taken, the trial just ended)``."""
+        if self.driver is None:
+            return 0, False
+        ran = self.driver.tick(lookahead_s=lookahead_s)
+        over = self.active and (self.loop.done or self.driver.ended)
+        if over:
+            self.state = "ended"
+        return ran, over
+
+    def pause(self):
+        if self.state != "running":
+            return False
+        self.driver.pause()
+        if self.loop.paused:
+            self.state = "paused"
+            self.sink.mute(True)
+        return self.state == "paused"
+
+    def resume(self):
+        if self.state != "paused":
+            return False
+        self.driver.resume()
+        if not self.loop.paused:
+            self.state = "running"
+            # the session clock stood still: bind it to the wall clock afresh
+            self.sink.start(session_t0=self.driver.due_wall(0))
+            self.sink.mute(False)
+        return self.state == "running"
+
+    def end(self, reason="operator"):
+        """End the running trial now (the robot holds where it is); `save` next."""
+        if not self.active:
+            return False
+        if not self.loop.done:
+            self.loop.end(f"by the {reason}")
+        self.driver.finish()
+        self.state = "ended"
+        return True
+
+    def protective_stop(self, reason="operator"):
+        """The robot goes compliant before the next physics step; the data is kept. After a
+        saved trial nothing more is logged: the robot just lets go."""
+        if self.loop is None:
+            return False
+        if self.saved is None:
+            self.loop.protective_stop(reason)
+        else:
+            self.loop.make_compliant()
+        if self.active:
+            self.state = "ended"
+        return True
+
+    def save(self):
+        """Write the trial's session file, once; returns `trial.Saved`. A running trial is
+        ended first. Raises `NotSaved` (the data kept for another try; ``save_error`` says
+        why)."""
+        if self.trial is None:
+            return None
+        if self.saved is not None:
+            return self.saved
+        if self.active:
+            self.end("operator")
+        self.sink.close(self.loop.t)
+        try:
+            self.saved = self.trial.save()
+        except NotSaved as e:
+            self.save_error = str(e)
+            raise
+        self.save_error = None
+        self.saved_paths.append(self.saved.path)
+        return self.saved
+
+    def close(self):
+        """Close the trial's parts (world, input, sink); the trial itself is forgotten."""
+        if self.trial is not None:
+            self.trial.close()
+        self.trial = self.driver = None
+        self.state = "idle"
