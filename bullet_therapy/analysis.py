@@ -754,17 +754,16 @@ def _write_report_md(report, table_md, delay_source):
     return _atomic_bytes(report.out / "report.md", "\n".join(lines).encode("utf-8"))
 
 
-def run_analyze(args, stream=None):
+def run_analyze(directory, out, fig4=None, delay_source="fam", stream=None):
     """``bullet-therapy analyze DIR --out REPORT [--fig4 [FILE ...]] [--delay-source
-    response|fam]``; returns the exit status: 0 when at least one valid session was
+    fam|response]``; returns the exit status: 0 when at least one valid session was
     analysed, 2 when none was (one line on stderr)."""
     err = stream or sys.stderr
     wall0 = time.perf_counter()
-    report = analyze(args.dir, args.out, fig4=getattr(args, "fig4", None),
-                     delay_source=getattr(args, "delay_source", None) or "fam", stream=err)
+    report = analyze(directory, out, fig4=fig4, delay_source=delay_source or "fam", stream=err)
     if report.n_valid == 0:
         what = f" ({len(report.skipped)} broken file(s) skipped)" if report.skipped else ""
-        print(f"bullet-therapy analyze: no valid session file under {args.dir}{what}", file=err)
+        print(f"bullet-therapy analyze: no valid session file under {directory}{what}", file=err)
         return EXIT_USAGE
     tasks = ",".join(r["task"] for r in report.table) or "none"
     print(f"{report.out}: {len(report.trials)} trial(s) of task(s) {tasks} from {report.n_valid} valid "

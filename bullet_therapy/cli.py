@@ -185,18 +185,20 @@ def _cmd_trial(args):
 
 
 def _cmd_study(args):
-    from .study import run_study
-    return run_study(args)
+    from .study import StudySpec, run_study
+    return run_study(StudySpec(participants=args.participants, repetitions=args.repetitions,
+                               out=args.out, tasks=args.tasks, seed=args.seed, audio=args.audio,
+                               side=args.side, jobs=args.jobs))
 
 
 def _cmd_analyze(args):
     from .analysis import run_analyze
-    return run_analyze(args)
+    return run_analyze(args.dir, args.out, fig4=args.fig4, delay_source=args.delay_source)
 
 
 def _cmd_export(args):
     from .export import run_export
-    return run_export(args)
+    return run_export(args.file)
 
 
 def _cmd_replay(args):
@@ -209,12 +211,12 @@ def _cmd_replay(args):
                          "`bullet-therapy analyze` makes figures without one")
     from .gui import replay_window
 
-    return replay_window.run(args)
+    return replay_window.run(args.file, speed=args.speed)
 
 
 def _cmd_recover(args):
     from .journal import run_recover_command
-    return run_recover_command(args)
+    return run_recover_command(args.path, out=args.out)
 
 
 def _cmd_calibrate(args):

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import EXIT_OK, UsageError
+from .errors import EXIT_OK
 from .atomic import write_atomic
 from .session_file import read_session
 
@@ -71,12 +71,10 @@ def export_csv(path, out=None):
     return target
 
 
-def run_export(args, stream=None):
+def run_export(file, stream=None):
     """``bullet-therapy export FILE.npz --csv``: returns the exit status (0); a broken file
     raises SessionFileError (the CLI prints one line, exit 2)."""
-    if not getattr(args, "csv", False):
-        raise UsageError("bullet-therapy export: say which format: --csv")
-    target = export_csv(args.file)
+    target = export_csv(file)
     s_rows = sum(1 for _ in open(target, encoding="utf-8")) - 1
     print(f"{target}  {s_rows} samples x {len(CSV_COLUMNS)} columns", file=stream or sys.stdout)
     return EXIT_OK

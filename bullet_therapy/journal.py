@@ -204,14 +204,13 @@ def recover(path, out=None):
     return target
 
 
-def run_recover_command(args, stream=None):
+def run_recover_command(path, out=None, stream=None):
     """``bullet-therapy recover PATH [--out DIR]`` (a journal, or a folder searched for
     journals): prints the path of each session file it assembles; a journal that cannot be
     assembled is named in one line on stderr and the others go on. Exit status 0 if every
     journal was assembled, 2 if one was bad (or there was none), 4 if a write failed."""
     err = stream or sys.stderr
-    path = Path(args.path)
-    out = getattr(args, "out", None)
+    path = Path(path)
     journals = sorted(path.rglob(f"*{SUFFIX}")) if path.is_dir() else [path]
     if not journals:
         raise JournalError(f"{path}: no journal (*{SUFFIX}) to recover")

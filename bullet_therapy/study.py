@@ -47,7 +47,7 @@ from .participant import Cohort, ParticipantModel, participant_seed, trial_seed
 from .progress import ProgressBar
 from .session_file import SessionFileError, read_session, session_path
 
-__all__ = ["MANIFEST_NAME", "MANIFEST_SCHEMA", "TrialSpec", "trial_seed", "plan_study",
+__all__ = ["MANIFEST_NAME", "MANIFEST_SCHEMA", "StudySpec", "TrialSpec", "trial_seed", "plan_study",
            "run_study", "read_manifest"]
 
 MANIFEST_NAME = "study.json"
@@ -376,6 +376,20 @@ def _resolve_study_audio(choice):
                      "plays no live sound; use --audio wav (a track beside each file) or none")
 
 
+@dataclass(frozen=True)
+class StudySpec:
+    """What a study is run with (``bullet-therapy study``'s options), built once by the CLI."""
+
+    participants: int
+    repetitions: int
+    out: str
+    tasks: str = "A,B,C"
+    seed: int = 0
+    audio: str = "none"
+    side: str = "left"
+    jobs: int = 1
+
+
 def _command_line(args):
     parts = ["bullet-therapy", "study", "--participants", str(args.participants), "--repetitions",
              str(args.repetitions), "--tasks", str(args.tasks), "--out", str(args.out), "--seed",
@@ -386,8 +400,7 @@ def _command_line(args):
 def run_study(args, stream=None):
     """``bullet-therapy study``: run (or resume) a simulated study; returns the exit status.
 
-    ``args`` needs ``participants``, ``repetitions``, ``tasks`` ("A,B,C"), ``out``, and
-    optionally ``seed`` (0), ``audio`` ("none"), ``side`` ("left"), ``jobs`` (1).
+    ``args``: a `StudySpec`.
     Bad usage raises `cli.UsageError` / `errors.BadInput` (the CLI turns them into one line
     and exit 2). Prints one summary line on stdout; progress and notes go to ``stream``
     (stderr).

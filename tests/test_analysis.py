@@ -3,7 +3,6 @@ session files written with session_file: known delays, known scores, broken file
 
 import csv
 import shutil
-from argparse import Namespace
 from pathlib import Path
 
 import numpy as np
@@ -129,7 +128,7 @@ def synthetic_study(tmp_path_factory):
 
 def test_table1_is_the_mean_of_the_files_own_scores(synthetic_study, tmp_path, capsys):
     out = tmp_path / "report"
-    assert run_analyze(Namespace(dir=str(synthetic_study), out=str(out))) == 0
+    assert run_analyze(str(synthetic_study), str(out)) == 0
     cap = capsys.readouterr()
     assert cap.err == ""                       # nothing broken, the manifest is no session
     rows = {r["task"]: r for r in read_csv(out / "table1.csv")}
@@ -222,7 +221,7 @@ def test_familiarisation_delay_and_gain_correction(synthetic_study, tmp_path):
 
 def test_fig4_on_request(synthetic_study, tmp_path):
     out = tmp_path / "report"
-    assert run_analyze(Namespace(dir=str(synthetic_study), out=str(out), fig4=["sub-02_task-B_run-1"])) == 0
+    assert run_analyze(str(synthetic_study), str(out), fig4=["sub-02_task-B_run-1"]) == 0
     assert sorted(p.name for p in (out / "fig4").iterdir()) == ["sub-02_task-B_run-1.pdf",
                                                                  "sub-02_task-B_run-1.png"]
 
@@ -234,7 +233,7 @@ def test_a_broken_file_is_named_in_one_line_and_skipped(synthetic_study, tmp_pat
     victim.write_bytes(victim.read_bytes()[:5000])
     (root / "sub-02" / "empty.npz").write_bytes(b"")
     out = tmp_path / "report"
-    assert run_analyze(Namespace(dir=str(root), out=str(out))) == 0
+    assert run_analyze(str(root), str(out)) == 0
     lines = capsys.readouterr().err.strip().splitlines()
     assert len(lines) == 2 and "Traceback" not in "".join(lines)
     assert any("sub-02_task-B_run-2.npz" in line for line in lines)
@@ -247,11 +246,11 @@ def test_no_valid_session_exits_2_in_one_line(tmp_path, capsys):
     (tmp_path / "sub-01").mkdir()
     (tmp_path / "sub-01" / "sub-01_task-A_run-1.npz").write_bytes(b"PK\x03\x04 not really")
     (tmp_path / "study.json").write_text("{}")
-    assert run_analyze(Namespace(dir=str(tmp_path), out=str(tmp_path / "report"))) == 2
+    assert run_analyze(str(tmp_path), str(tmp_path / "report")) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 2 and "sub-01_task-A_run-1.npz" in err[0] and "no valid session" in err[1]
     with pytest.raises(UsageError, match="no such folder"):
-        run_analyze(Namespace(dir=str(tmp_path / "nothing"), out=str(tmp_path / "r")))
+        run_analyze(str(tmp_path / "nothing"), str(tmp_path / "r"))
 
 
 def test_a_report_inside_the_study_folder_is_not_read_back(synthetic_study, tmp_path):
@@ -267,7 +266,7 @@ def test_export_csv_round_trips_the_samples(tmp_path, capsys):
     arrays, meta = synthetic_trial(delay_s=0.3, n=50)
     arrays["intensity"][7] = np.nan
     path = write_session(tmp_path / "sub-01_task-A_run-1.npz", arrays, meta)
-    assert run_export(Namespace(file=str(path), csv=True)) == 0
+    assert run_export(str(path)) == 0
     target = tmp_path / "sub-01_task-A_run-1.csv"
     assert str(target) in capsys.readouterr().out
     rows = read_csv(target)

@@ -5,7 +5,6 @@ import os
 import shutil
 import subprocess
 import sys
-from argparse import Namespace
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +14,7 @@ from bullet_therapy.cli import UsageError
 from bullet_therapy.metrics import mean_std
 from bullet_therapy.participant import Cohort
 from bullet_therapy.session_file import read_session
-from bullet_therapy.study import MANIFEST_NAME, plan_study, read_manifest, run_study, trial_seed
+from bullet_therapy.study import MANIFEST_NAME, StudySpec, plan_study, read_manifest, run_study, trial_seed
 from bullet_therapy.tasks import load_task
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -100,7 +99,7 @@ def test_resume_keeps_valid_trials_and_redoes_broken_ones(study, tmp_path, capsy
     foreign = out / "sub-02" / "sub-02_task-A_run-1.npz"
     foreign.write_bytes((out / "sub-01" / "sub-01_task-fam_run-1.npz").read_bytes())   # valid, but not this trial
     (out / "sub-02" / "sub-02_task-fam_run-1.npz").unlink()
-    args = Namespace(participants=2, repetitions=1, tasks="A", out=str(out), seed=7, audio="none",
+    args = StudySpec(participants=2, repetitions=1, tasks="A", out=str(out), seed=7, audio="none",
                      side="left", jobs=1)
     assert run_study(args) == 0
     cap = capsys.readouterr()
@@ -136,7 +135,7 @@ def test_resume_with_another_seed_is_refused(study, tmp_path):
 @pytest.mark.parametrize("tasks, word", [("A,nope", "nope"), ("fam,A", "fam"), ("A,A", "task-A")])
 def test_bad_task_lists_are_refused_before_anything_runs(tmp_path, tasks, word):
     with pytest.raises(Exception) as e:
-        run_study(Namespace(participants=1, repetitions=1, tasks=tasks, out=str(tmp_path / "s"),
+        run_study(StudySpec(participants=1, repetitions=1, tasks=tasks, out=str(tmp_path / "s"),
                             seed=0, audio="none", side="left", jobs=1))
     assert isinstance(e.value, ValueError) and word in str(e.value)
     assert not (tmp_path / "s" / MANIFEST_NAME).exists()
@@ -144,7 +143,7 @@ def test_bad_task_lists_are_refused_before_anything_runs(tmp_path, tasks, word):
 
 def test_live_audio_is_refused_for_a_study(tmp_path):
     with pytest.raises(UsageError, match="--audio wav"):
-        run_study(Namespace(participants=1, repetitions=1, tasks="A", out=str(tmp_path), seed=0,
+        run_study(StudySpec(participants=1, repetitions=1, tasks="A", out=str(tmp_path), seed=0,
                             audio="simpleaudio", side="left", jobs=1))
 
 

@@ -125,6 +125,6 @@ def _path_of(session):
     return phase_waypoints(session.alpha_ref_deg, float(session.metadata.get("t_s", 0.01)))
 
 
-def run(args):
+def run(file, speed=1.0):
     """``bullet-therapy replay FILE.npz [--speed X]``."""
-    return ReplayWindow(args.file, speed=args.speed).run()
+    return ReplayWindow(file, speed=speed).run()
