@@ -2,11 +2,14 @@
 
 ``bullet-therapy analyze DIR --out REPORT`` reads every session file under ``DIR`` (searched
 recursively, so a study's ``sub-*/`` folders are found; files that are not ``.npz`` are
-ignored, a broken ``.npz`` is named in one line on stderr and skipped) and writes, under
-``REPORT``:
+ignored, a broken ``.npz`` is named in one line on stderr and skipped, and so is a duplicate:
+a symbolic link to a file already read, or a copy with the same arrays and metadata) and
+writes, under ``REPORT``:
 
-- ``table1.csv``, ``table1.md``: per task, the mean and sample standard deviation (ddof = 1,
-  `metrics.mean_std`) of the trials' *stored* intensity and map scores (paper Table I), the
+- ``table1.csv``, ``table1.md``: per task (label and definition, ``task_sha256``: a label
+  with several definitions gives several rows, ``A``, ``A@1a2b3c4d``, `_task_rows`), the
+  mean and sample standard deviation (ddof = 1, `metrics.mean_std`) of the trials' *stored*
+  intensity and map scores (paper Table I), the
   mean response delay, the same statistics for the delay-compensated copies, then (DESIGN.md
   section 5) the map score's layer reading, both scores' floor and ceiling on the trials' own
   paths (`metrics.baselines`: nothing pressed, a perfect participant) and the along-path
@@ -44,9 +47,11 @@ section 3).
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import math
+import re
 import sys
 import time
 from dataclasses import dataclass, field
@@ -243,6 +248,8 @@ class Report:
     skipped: list = field(default_factory=list)      # (path, one-line reason)
     derived: list = field(default_factory=list)      # compensated copies found in DIR
     other: list = field(default_factory=list)        # valid sessions without a reference
+    duplicates: list = field(default_factory=list)   # (path, original): copies not counted
+    splits: list = field(default_factory=list)       # (label, [row names]): one label, several tasks
     files: list = field(default_factory=list)
     n_valid: int = 0
 
@@ -262,6 +269,62 @@ def _fam_info(sessions):
 
 def _task_key(label):
     return (_TASK_ORDER.index(label) if label in _TASK_ORDER else len(_TASK_ORDER), label)
+
+
+#: A row name's suffix when one task label holds several task definitions (see `_task_rows`).
+_ROW_SUFFIX = re.compile(r"(.*)@([0-9a-f]{8,64}|nohash)", re.DOTALL)
+
+
+def _row_key(name):
+    """The order of Table I's rows: `_task_key` of the row name's label part, then its
+    ``@<hash>`` suffix (the plain label, the most common definition, first)."""
+    m = _ROW_SUFFIX.fullmatch(name)
+    label, suffix = (m.group(1), m.group(2)) if m else (name, "")
+    return (*_task_key(label), suffix)
+
+
+def content_key(session):
+    """A session's content: sha256 over its arrays (sorted keys; dtype, shape and bytes of
+    each) and its metadata (JSON, sorted keys). Two files with the same key hold the same
+    trial, whatever their names or their zip archives' timestamps."""
+    h = hashlib.sha256()
+    for key in sorted(session.arrays):
+        a = np.asarray(session.arrays[key])
+        h.update(f"{key}\0{a.dtype.str}\0{a.shape}\0".encode("utf-8"))
+        h.update(a.tobytes())
+    h.update(json.dumps(session.metadata, sort_keys=True).encode("utf-8"))
+    return h.hexdigest()
+
+
+def _task_rows(sessions):
+    """Table I's rows of reference trials: ``{row name: [sessions]}``.
+
+    Trials are grouped by task label AND task definition (``task_sha256``; None, for older
+    files, counts as a definition of its own): a custom task that happens to be called "A" is
+    not averaged into task A. The most common definition of a label (ties: the first file's)
+    keeps the plain label; any other is ``<label>@<first 8 hex digits>`` (more digits if two
+    share 8), ``<label>@nohash`` for the files without one. Also returns ``[(label, [row
+    names])]`` for each label split into several rows."""
+    by_label = {}
+    for s in sessions:
+        label = str(s.metadata.get("task"))
+        sha = s.metadata.get("task_sha256")
+        by_label.setdefault(label, {}).setdefault(sha if isinstance(sha, str) else None, []).append(s)
+    rows, splits = {}, []
+    for label, defs in by_label.items():
+        ranked = sorted(defs, key=lambda sha: -len(defs[sha]))    # stable: ties keep file order
+        hashes = [sha for sha in ranked[1:] if sha is not None]
+        n = 8
+        while len({sha[:n] for sha in hashes}) < len(hashes):
+            n += 1
+        names = {}
+        for i, sha in enumerate(ranked):
+            names[sha] = label if i == 0 else f"{label}@{'nohash' if sha is None else sha[:n]}"
+        for sha in ranked:
+            rows[names[sha]] = defs[sha]
+        if len(ranked) > 1:
+            splits.append((label, sorted(names.values(), key=_row_key)))
+    return {name: rows[name] for name in sorted(rows, key=_row_key)}, sorted(splits, key=lambda x: _task_key(x[0]))
 
 
 # --------------------------------------------------------------------------- writing
@@ -376,7 +439,7 @@ def _view_limits(maps, pe, se, paths, pad=12.0):
 def write_fig6(groups, out):
     """Fig. 6: per task, the average drawn map (max over AR) above the reference map."""
     plt = _pyplot()
-    labels = sorted(groups, key=_task_key)
+    labels = sorted(groups, key=_row_key)
     fig, axes = plt.subplots(2, len(labels), figsize=(4.2 * len(labels), 7.4), squeeze=False,
                              constrained_layout=True)
     im = None
@@ -411,7 +474,7 @@ def write_fig6(groups, out):
 def write_fig7(groups, out, n_points=201):
     """Fig. 7: mean and spread of input and reference intensity over normalised time."""
     plt = _pyplot()
-    labels = sorted(groups, key=_task_key)
+    labels = sorted(groups, key=_row_key)
     fig, axes = plt.subplots(1, len(labels), figsize=(4.5 * len(labels), 3.8), squeeze=False,
                              constrained_layout=True)
     u = np.linspace(0.0, 1.0, n_points)
@@ -533,6 +596,12 @@ def analyze(directory, out, fig4=None, delay_source="fam", stream=None):
     a participant without one is not compensated) or ``"response"`` (each trial's own
     `metrics.response_delay`, fitted on the trial itself). Returns a `Report`; broken files
     are named on ``stream`` (stderr), one line each.
+
+    A file that holds the same trial as an earlier one (in `find_sessions`' order: a symbolic
+    link to it, or a copy with the same arrays and metadata, `content_key`) is skipped with
+    one line on ``stream`` and listed in ``Report.duplicates``. Trials are grouped into
+    Table I's rows by task label and task definition (`_task_rows`); a label split into
+    several rows is said in one line on ``stream``.
     """
     err = stream or sys.stderr
     directory = Path(directory)
@@ -547,16 +616,26 @@ def analyze(directory, out, fig4=None, delay_source="fam", stream=None):
                          "itself (derived files are never written beside the trials)")
     report = Report(out=out)
     sessions = []
+    seen_files, seen_contents = {}, {}      # resolved path / content key -> the first file
     for path in find_sessions(directory, exclude=[out]):
-        try:
-            s = read_session(path)
-        except SessionFileError as e:
-            report.skipped.append((path, str(e)))
-            print(f"analyze: skipped {e}", file=err)
+        original = seen_files.get(path.resolve())
+        if original is None:
+            try:
+                s = read_session(path)
+            except SessionFileError as e:
+                report.skipped.append((path, str(e)))
+                print(f"analyze: skipped {e}", file=err)
+                continue
+            if is_derived(s.metadata):
+                report.derived.append(path)   # a compensated copy from an earlier report
+                continue
+            original = seen_contents.setdefault(content_key(s), path)
+        if original != path:
+            report.duplicates.append((path, original))
+            print(f"analyze: skipped {_shown(path, directory)}: a duplicate of "
+                  f"{_shown(original, directory)}", file=err)
             continue
-        if is_derived(s.metadata):
-            report.derived.append(path)   # a compensated copy from an earlier report
-            continue
+        seen_files[path.resolve()] = path
         sessions.append(s)
     report.n_valid = len(sessions)
     if not sessions:
@@ -564,17 +643,16 @@ def analyze(directory, out, fig4=None, delay_source="fam", stream=None):
     out.mkdir(parents=True, exist_ok=True)
 
     fam = _fam_info([s for s in sessions if s.metadata.get("familiarisation")])
-    groups = {}
-    for s in sessions:
-        if _has_reference(s):
-            groups.setdefault(str(s.metadata.get("task")), []).append(s)
-        else:
-            report.other.append(s.path)
-    for label in sorted(groups, key=_task_key):
-        for s in groups[label]:
-            report.trials.append(_analyse_trial(s, directory, out, fam, delay_source))
-    for label in sorted(groups, key=_task_key):
-        report.table.append(_table_row(label, [r for r in report.trials if r.task == label]))
+    report.other = [s.path for s in sessions if not _has_reference(s)]
+    groups, report.splits = _task_rows([s for s in sessions if _has_reference(s)])
+    for label, names in report.splits:
+        print(f"analyze: task {label}: {len(names)} different task definitions (task_sha256): "
+              f"reported as rows {', '.join(names)}", file=err)
+    for name, group in groups.items():
+        for s in group:
+            report.trials.append(_analyse_trial(s, directory, out, fam, delay_source, name))
+    for name in groups:
+        report.table.append(_table_row(name, [r for r in report.trials if r.task == name]))
 
     columns = TABLE1_COLUMNS + TABLE1_READINGS + TABLE1_EXTRA
     report.files.append(_write_csv(out / "table1.csv", columns, report.table))
@@ -591,13 +669,22 @@ def analyze(directory, out, fig4=None, delay_source="fam", stream=None):
             print(f"analyze: --fig4: no session file matches {' '.join(fig4)}", file=err)
         for s in chosen:
             report.files += write_fig4(s, out / "fig4")
-    report.files.append(_write_report_md(report, md, delay_source))
+    report.files.append(_write_report_md(report, md, delay_source, directory))
     return report
 
 
-def _analyse_trial(s, directory, out, fam, delay_source):
+def _shown(path, directory):
+    """``path`` as the study names it: relative to ``directory`` when inside it."""
+    try:
+        return Path(path).relative_to(directory).as_posix()
+    except ValueError:
+        return str(path)
+
+
+def _analyse_trial(s, directory, out, fam, delay_source, row=None):
     """One reference trial: its stored scores, floor and ceiling, location, and the
-    compensated copies (written under ``out``)."""
+    compensated copies (written under ``out``). ``row``: its Table I row name (`_task_rows`;
+    by default its task label)."""
     try:
         rel = s.path.resolve().relative_to(directory.resolve()).as_posix()
     except ValueError:      # reached through a symbolic link from outside
@@ -606,7 +693,8 @@ def _analyse_trial(s, directory, out, fam, delay_source):
     t, alpha, ref_i = s.t, s.alpha_hat_deg, s.reference_intensity
     threshold = float(s.metadata.get("support_threshold", 0.01))
     fd, fg = fam.get(pid, (math.nan, math.nan))
-    r = TrialResult(s.path, rel, pid, str(s.metadata.get("task")), int(s.metadata.get("run", 0)),
+    task = str(s.metadata.get("task")) if row is None else row
+    r = TrialResult(s.path, rel, pid, task, int(s.metadata.get("run", 0)),
                     s.n_samples, float(t[-1] - t[0]) if len(t) else 0.0, float(s.intensity_score),
                     float(s.map_score), stored_layer_score(s),
                     response_delay(t, ref_i, s.intensity), fd, fg)
@@ -678,7 +766,7 @@ def _table_row(label, rs):
     return row
 
 
-def _write_report_md(report, table_md, delay_source):
+def _write_report_md(report, table_md, delay_source, directory):
     lines = ["# Study report", "",
              f"{report.n_valid} valid session file(s): {len(report.trials)} trial(s) with a reference, "
              f"{len(report.other)} without (familiarisation, free mode)."]
@@ -687,6 +775,14 @@ def _write_report_md(report, table_md, delay_source):
         lines += [f"- {reason}" for _, reason in report.skipped]
     if report.derived:
         lines += ["", f"Ignored {len(report.derived)} delay-compensated copy(ies) found in the folder."]
+    if report.duplicates:
+        lines += ["", f"Ignored {len(report.duplicates)} duplicate file(s) (a symbolic link to, or a copy "
+                  "with the same arrays and metadata as, a file already read; not counted as trials):", ""]
+        lines += [f"- `{_shown(p, directory)}`: a duplicate of `{_shown(o, directory)}`"
+                  for p, o in report.duplicates]
+    for label, names in report.splits:
+        lines += ["", f"Task {label}: {len(names)} different task definitions (`task_sha256`), reported as "
+                  f"separate rows {', '.join(names)} (the most common definition keeps the plain label)."]
     f3 = lambda v: "n/a" if v is None or not math.isfinite(float(v)) else f"{float(v):.3f}"  # noqa: E731
     lines += ["", "## Table I with each score's floor and ceiling", "",
               "Mean ± sample sd (ddof = 1) over trials of the scores stored in the files (RMSE, lower "

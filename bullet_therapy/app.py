@@ -12,7 +12,7 @@ import os
 import sys
 
 from .errors import (EXIT_NOT_SAVED, EXIT_OK, EXIT_PROTECTIVE_STOP, EXIT_SIGINT, EXIT_SIGTERM,
-                     NotSaved)
+                     NotSaved, UsageError)
 from .progress import ProgressBar
 from .trial import Trial, interrupts_end
 
@@ -74,6 +74,7 @@ def run_trial(spec):
 def run_gui(spec, autostart=False):
     """The operator's and participant's windows; with no display, a headless demo trial."""
     if not os.environ.get("DISPLAY") and sys.platform.startswith("linux"):
+        _no_window_for(spec.input, "DISPLAY is not set")
         print("bullet-therapy: no display (DISPLAY is not set): running a headless demo trial "
               "instead", file=sys.stderr)
         return run_trial(spec)
@@ -82,6 +83,15 @@ def run_gui(spec, autostart=False):
     try:
         return gui.run(spec, autostart=autostart)
     except gui.NoDisplay as e:
+        _no_window_for(spec.input, str(e))
         print(f"bullet-therapy: cannot open a window ({e}): running a headless demo trial instead",
               file=sys.stderr)
         return run_trial(spec)
+
+
+def _no_window_for(source, why):
+    """The keyboard and the slider are the window's: without one there is no demo to run."""
+    if source in ("keyboard", "slider"):
+        raise UsageError(f"bullet-therapy gui: --input {source} needs the operator's window, and none "
+                         f"can open ({why}); start it where there is a display, or use --input sim "
+                         "or serial:PORT for a headless trial")

@@ -52,6 +52,13 @@ def _input_source(text):
         f"expected keyboard, slider, sim or serial:PORT (e.g. serial:/dev/ttyACM0, serial:auto), got {text!r}")
 
 
+def _serial_port(text):
+    if text.startswith("serial:") and len(text) > 7:
+        return text
+    raise argparse.ArgumentTypeError(
+        f"expected serial:PORT or serial:auto (e.g. serial:/dev/ttyACM0), got {text!r}")
+
+
 def _trial_options(p):
     g = p.add_argument_group("trial options")
     g.add_argument("--task", default="A",
@@ -112,14 +119,22 @@ def build_parser():
 
     p = sub.add_parser("study", help="run a whole simulated study",
                        description="Familiarisation, then each task K times, for N simulated participants.")
-    p.add_argument("--participants", type=_positive_int, required=True, metavar="N")
-    p.add_argument("--repetitions", type=_positive_int, required=True, metavar="K")
+    p.add_argument("--participants", type=_positive_int, required=True, metavar="N",
+                   help="how many simulated participants (ids 01, 02, ...)")
+    p.add_argument("--repetitions", type=_positive_int, required=True, metavar="K",
+                   help="how many times each participant runs each task (the paper: 5)")
     p.add_argument("--tasks", default="A,B,C", help="comma-separated, run in this order. Default: A,B,C")
-    p.add_argument("--out", required=True, metavar="DIR")
-    p.add_argument("--seed", type=_nonneg_int, default=0, metavar="N")
-    p.add_argument("--audio", default="none", choices=("auto", "simpleaudio", "sounddevice", "wav", "none"))
-    p.add_argument("--side", default="left", choices=("left", "right"))
-    p.add_argument("--jobs", type=_positive_int, default=1, metavar="J", help="parallel processes")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="the study folder (sub-<id>/ folders and study.json); running again resumes it")
+    p.add_argument("--seed", type=_nonneg_int, default=0, metavar="N",
+                   help="seed of the cohort and of every trial. Default: 0")
+    p.add_argument("--audio", default="none", choices=("auto", "simpleaudio", "sounddevice", "wav", "none"),
+                   help="a study runs faster than real time: wav (a track beside each file) or none. "
+                        "Default: none")
+    p.add_argument("--side", default="left", choices=("left", "right"),
+                   help="the treated arm of every participant. Default: left")
+    p.add_argument("--jobs", type=_positive_int, default=1, metavar="J",
+                   help="participants run in J parallel processes. Default: 1")
 
     p = sub.add_parser("analyze", help="Table I and figures from a folder of sessions",
                        description="Scores, Table I, Figs. 6-7 and delay-compensated maps.")
@@ -150,7 +165,8 @@ def build_parser():
                         "journal; the journals are then left in place")
 
     p = sub.add_parser("calibrate", help="calibrate a potentiometer board's rest and full press")
-    p.add_argument("port", metavar="serial:PORT|serial:auto", type=_input_source)
+    p.add_argument("port", metavar="serial:PORT|serial:auto", type=_serial_port,
+                   help="the board's port, e.g. serial:/dev/ttyACM0, or serial:auto for the one connected")
 
     p = sub.add_parser("export", help="export a session's samples")
     p.add_argument("file", metavar="FILE.npz")

@@ -32,6 +32,8 @@ from .session_file import (SessionExistsError, SessionFileError, parse_session_n
 
 MAGIC = b"BTJ1"
 SUFFIX = ".journal"
+#: The largest journal read back (a 4 h trial journals about 140 MB).
+MAX_JOURNAL_BYTES = 512 * 2 ** 20
 _CHUNK = struct.Struct("<cI")
 
 
@@ -114,10 +116,9 @@ def read_journal(path):
     at the end (a crash while writing) is dropped. Raises JournalError for a file that is not
     a journal."""
     path = Path(path)
-    try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise JournalError(f"{path}: cannot read the journal ({e.strerror or e})") from None
+    from .tasks import read_small_bytes
+
+    data = read_small_bytes(path, MAX_JOURNAL_BYTES, "journal", JournalError)
     if not data.startswith(MAGIC):
         raise JournalError(f"{path}: not a bullet_therapy journal")
     pos, header, blocks, onsets, events = len(MAGIC), None, [], [], []
@@ -138,8 +139,8 @@ def read_journal(path):
                 events.extend(json.loads(payload.decode("utf-8")))
             else:
                 raise ValueError(f"unknown chunk {kind!r}")
-        except (ValueError, UnicodeDecodeError) as e:
-            raise JournalError(f"{path}: damaged chunk at byte {pos}: {e}") from None
+        except (ValueError, UnicodeDecodeError, RecursionError) as e:
+            raise JournalError(f"{path}: damaged chunk at byte {pos}: {type(e).__name__}") from None
     if header is None:
         raise JournalError(f"{path}: the journal has no header (it was cut short at its start)")
     try:

@@ -112,7 +112,7 @@ class LimitMonitor:
         if not state_finite or not (math.isfinite(ee_speed_m_s) and math.isfinite(brace_force_n)):
             return "simulation state is not finite (runaway)"
         if ee_speed_m_s > lim.ee_speed_m_s:
-            return f"end-effector speed {ee_speed_m_s:.2f} m/s > {lim.ee_speed_m_s:g} m/s"
+            return f"end-effector speed {ee_speed_m_s:.3f} m/s, over the limit of {lim.ee_speed_m_s:g} m/s"
         if brace_force_n > lim.brace_force_n:
             if self.force_since is None:
                 self.force_since = t

@@ -31,6 +31,8 @@ from .reachability import UnreachableError
 from .tasks import trilinear
 
 PHYSICS_DT = 0.001
+#: The reference is tabulated on the 1 ms grid over this much of the path (48 MB at most).
+TABLE_S = 1000.0
 
 
 @dataclass
@@ -121,7 +123,9 @@ class TrialLoop:
         self._substeps = PHYSICS_DT * np.arange(1, self.n_sub + 1)
         # The reference and its rate on the 1 ms grid over the path (after it, the loop asks
         # the task): the 100 Hz loop then slices instead of evaluating the profile.
-        self._table = task.reference(PHYSICS_DT * np.arange(int(task.path_duration_s / PHYSICS_DT) + 2))
+        # (Only its first TABLE_S: a long path would cost memory for a small gain per sample.)
+        table_s = min(task.path_duration_s, TABLE_S)
+        self._table = task.reference(PHYSICS_DT * np.arange(int(table_s / PHYSICS_DT) + 2))
         self._rom_lo = np.array([lo for lo, _ in task.rom_deg])
         self._rom_hi = np.array([hi for _, hi in task.rom_deg])
         self.stopped = False

@@ -462,6 +462,25 @@ def _load_string(npz, key: str, where) -> str:
     return str(v[()])
 
 
+#: The most a session file may declare, uncompressed (a 4 h trial holds about 140 MB).
+MAX_SESSION_BYTES = 512 * 2 ** 20
+
+
+def _check_declared_size(path, where):
+    """Refuse an archive whose members declare more than `MAX_SESSION_BYTES` uncompressed,
+    from the zip's directory, before anything is inflated (a small file can declare GBs)."""
+    import zipfile
+
+    try:
+        with zipfile.ZipFile(path) as z:
+            declared = sum(i.file_size for i in z.infolist())
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as e:
+        raise SessionFileError(where, None, f"damaged .npz archive ({type(e).__name__}: {e})") from None
+    if declared > MAX_SESSION_BYTES:
+        raise SessionFileError(where, None, f"declares {declared:,} bytes uncompressed; a session "
+                                            f"file holds at most {MAX_SESSION_BYTES:,}")
+
+
 def _upgrade(metadata, raw):
     """A /1 file's contents with the keys /2 added: null metadata, NaN-filled arrays (the
     grid shape from the file's own axes, the sample count from its ``t``)."""
@@ -508,6 +527,7 @@ def read_session(path) -> Session:
         raise SessionFileError(where, None, "a Python pickle, refused (sessions are .npz archives)")
     if head not in (b"PK\x03\x04", b"PK\x05\x06"):
         raise SessionFileError(where, None, "not a .npz archive (empty, or not a zip file)")
+    _check_declared_size(path, where)
     try:
         npz = np.load(path, allow_pickle=False)
     except Exception as e:  # noqa: BLE001 - BadZipFile, EOFError, zlib.error, ...: never a traceback
@@ -519,6 +539,8 @@ def read_session(path) -> Session:
         text = _load_string(npz, "metadata", where)
         try:
             metadata = json.loads(text, parse_constant=_refuse_constant)
+        except RecursionError:
+            raise SessionFileError(where, "metadata", "JSON nested too deeply") from None
         except ValueError as e:
             raise SessionFileError(where, "metadata", f"not valid JSON ({e})") from None
         keys = ARRAY_KEYS if schema == SCHEMA else [k for k in ARRAY_KEYS if k not in ARRAYS_ADDED_IN_2]

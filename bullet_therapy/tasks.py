@@ -36,9 +36,14 @@ from .shoulder import COORDINATES, RANGES_DEG
 
 #: Time to reach cruise speed from rest (and to stop from it) on every phase.
 RAMP_S = 1.0
-#: Fastest cruise speed a task may ask for: 40 deg/s moves the elbow (L = 0.34 m) at about
-#: the robot's 0.25 m/s end-effector limit; therapy moves far slower (the paper's 3-5 deg/s).
-MAX_SPEED_DEG_S = 40.0
+#: Fastest cruise speed a task may ask for: at 25 deg/s the elbow (L = 0.34 m) moves at
+#: 0.15 m/s, 60 % of the robot's 0.25 m/s end-effector limit, so tracking overshoot cannot
+#: trip the protective stop (a 40 deg/s task did); therapy moves far slower (3-5 deg/s).
+MAX_SPEED_DEG_S = 25.0
+#: Longest path or familiarisation a task may ask for (the trial's limit, 4 h).
+MAX_TASK_S = 4 * 3600.0
+#: Largest task file read (a task is a few hundred bytes; a thousand clouds fit in 1 MB).
+MAX_TASK_BYTES = 1 << 20
 
 #: The paper's tasks A, B, C (graded references on the path), free mode, familiarisation, and
 #: the earlier plateau references of A-C kept as named extra tasks.
@@ -216,8 +221,15 @@ class Task:
                 fail("familiarisation", "a familiarisation plays levels, not a reference map: clouds must be []")
             fam = Familiarisation(float(f["explore_s"]), float(f["level_s"]), tuple(float(v) for v in lv))
 
-        return cls(name.strip(), start, waypoints, float(speed), clouds, description,
+        task = cls(name.strip(), start, waypoints, float(speed), clouds, description,
                    limits if "rom_deg" in data else None, source, fam)
+        if task.path_duration_s > MAX_TASK_S:
+            fail("speed_deg_s", f"the path would take {task.path_duration_s:.4g} s at {speed:g} deg/s; "
+                                f"a task lasts at most {MAX_TASK_S:g} s")
+        if fam is not None and fam.duration_s > MAX_TASK_S:
+            fail("familiarisation", f"the protocol would take {fam.duration_s:.4g} s; a task lasts at "
+                                    f"most {MAX_TASK_S:g} s")
+        return task
 
     def to_dict(self):
         """The task as a task-file dictionary (`from_dict` of it gives the same task)."""
@@ -487,21 +499,62 @@ def tasks_dir():
 
 
 def load_task(name_or_path):
-    """Load a built-in task (``"A"``, ``"B"``, ``"C"``, ``"free"``) or a task JSON file.
+    """Load a built-in task (``"A"``, ``"B"``, ``"C"``, ``"free"``, ...) or a task JSON file.
 
-    Raises TaskError, naming the file and the field, for anything that is not a valid task.
+    Raises TaskError, naming the file and the field, for anything that is not a valid task:
+    a file that is not a regular file (a FIFO, a device), larger than `MAX_TASK_BYTES`, not
+    UTF-8, not JSON, nested deeper than JSON allows here, or not a valid task definition.
     """
     key = str(name_or_path)
     path = tasks_dir() / f"{key}.json" if key in BUILTIN_TASKS else Path(key)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as e:
-        raise TaskError(f"{path}: cannot read the task file ({e.strerror or e})") from None
+    text = read_small_text(path, MAX_TASK_BYTES, "task file", TaskError)
     try:
         data = json.loads(text)
     except json.JSONDecodeError as e:
         raise TaskError(f"{path}: (JSON): line {e.lineno} column {e.colno}: {e.msg}") from None
+    except RecursionError:
+        raise TaskError(f"{path}: (JSON): nested too deeply to be a task definition") from None
+    except ValueError as e:            # e.g. an integer of thousands of digits
+        why = ("a number with thousands of digits" if "digits" in str(e) else str(e).splitlines()[0])
+        raise TaskError(f"{path}: (JSON): {why}: not a task value") from None
     return Task.from_dict(data, source=str(path))
+
+
+def read_small_text(path, limit, what, error):
+    """The UTF-8 text of a small regular file, or ``error`` (one line naming the file): a FIFO
+    or a device is refused before it is opened (it could hang or never end), a file larger than
+    ``limit`` bytes before it is read."""
+    data = read_small_bytes(path, limit, what, error)
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise error(f"{path}: not UTF-8 text (byte {e.start}: {e.reason})") from None
+
+
+def read_small_bytes(path, limit, what, error):
+    """The bytes of a regular file of at most ``limit`` bytes, or ``error`` (see
+    `read_small_text`)."""
+    import stat
+
+    path = Path(path)
+    try:
+        st = path.stat()
+    except OSError as e:
+        raise error(f"{path}: cannot read the {what} ({e.strerror or e})") from None
+    if not stat.S_ISREG(st.st_mode):
+        kind = ("a folder" if stat.S_ISDIR(st.st_mode) else "a FIFO" if stat.S_ISFIFO(st.st_mode)
+                else "a device" if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode) else "not a file")
+        raise error(f"{path}: is {kind}, not a regular {what}")
+    if st.st_size > limit:
+        raise error(f"{path}: {st.st_size:,} bytes; a {what} is at most {limit:,} bytes")
+    try:
+        with open(path, "rb") as f:
+            data = f.read(limit + 1)
+    except OSError as e:
+        raise error(f"{path}: cannot read the {what} ({e.strerror or e})") from None
+    if len(data) > limit:
+        raise error(f"{path}: more than {limit:,} bytes; a {what} is at most {limit:,} bytes")
+    return data
 
 
 def _is_number(x):

@@ -31,7 +31,9 @@ bullet_therapy.errors.UsageError: run: expected a whole number >= 1 or None, got
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
+import re
 import signal
 import sys
 import tempfile
@@ -48,6 +50,15 @@ __all__ = ["TrialSpec", "Trial", "Saved", "JournalRecorder", "check_out_dir", "o
            "LIVE_AUDIO", "AUDIO_CHOICES"]
 
 LIVE_AUDIO = ("simpleaudio", "sounddevice")
+MAX_ID_CHARS = 64
+PARTICIPANT_RE = re.compile(rf"[A-Za-z0-9]{{1,{MAX_ID_CHARS}}}")
+#: The longest trial (4 h: 1.44 million samples at 10 ms, about 140 MB in memory): longer is
+#: refused before anything runs, with what it would need.
+MAX_TRIAL_S = 4 * 3600.0
+#: Memory of one logged sample (t, three states, two intensities), bytes.
+SAMPLE_BYTES = 8 * 12
+#: An input silent for this long from the start of a trial stops it (exit 2).
+SILENT_START_S = 5.0
 AUDIO_CHOICES = ("auto",) + LIVE_AUDIO + ("wav", "none")
 
 
@@ -81,6 +92,19 @@ class TrialSpec:
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self):
+        if not (isinstance(self.participant, str) and PARTICIPANT_RE.fullmatch(self.participant)):
+            raise UsageError(f"--participant: {str(self.participant)[:40]!r}: a participant id is 1 to "
+                             f"{MAX_ID_CHARS} ASCII letters and digits (a BIDS label: no spaces, '-', '_' "
+                             "or other scripts), e.g. 01 or P7")
+        n = self.t_s / 0.001
+        if not (isinstance(self.t_s, (int, float)) and math.isfinite(self.t_s) and 0.001 <= self.t_s <= 1.0
+                and abs(n - round(n)) < 1e-6):
+            raise UsageError(f"--t-s: {self.t_s!r}: the sampling time must be a whole number of the "
+                             "1 ms physics steps, from 0.001 to 1 s")
+        if self.duration_s is not None and not (math.isfinite(self.duration_s)
+                                                and 0 < self.duration_s <= MAX_TRIAL_S):
+            raise UsageError(f"--duration: {self.duration_s!r} s: a trial lasts at most {MAX_TRIAL_S:g} s "
+                             f"({MAX_TRIAL_S / 3600:g} h)")
         if self.side not in ("left", "right"):
             raise UsageError(f"side: expected left or right, got {self.side!r}")
         if self.run is not None and not (isinstance(self.run, int) and not isinstance(self.run, bool)
@@ -167,6 +191,14 @@ class Trial:
         mode = "hold" if task.familiarisation else "therapy" if task.has_reference else "compliant"
         if spec.duration_s is not None and (task.has_reference or task.familiarisation):
             raise UsageError("bullet-therapy: --duration is for free mode; a task runs its own path")
+        length = spec.duration_s if spec.duration_s is not None else task.duration_s
+        if length > MAX_TRIAL_S:
+            n = length / spec.t_s
+            raise UsageError(f"{task.source}: the trial would last {length:.4g} s ({n:.3g} samples, about "
+                             f"{n * SAMPLE_BYTES / 2 ** 20:.3g} MB); the limit is {MAX_TRIAL_S:g} s")
+        if spec.pybullet_gui and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
+            raise UsageError("--pybullet-gui: no display (DISPLAY is not set): PyBullet's window needs "
+                             "an X server; run without --pybullet-gui, or under one (e.g. xvfb-run)")
         opened = []
         try:
             if source is None:
@@ -209,13 +241,25 @@ class Trial:
 
     def run(self, progress=None, step_s=0.1):
         """Run to the end (or to an `interrupt`): as fast as it goes, or on the wall clock when
-        ``realtime``; ``progress(fraction)`` after every ``step_s`` of session time."""
+        ``realtime``; ``progress(fraction)`` after every ``step_s`` of session time.
+
+        An input device that has not given a second's worth of readings by `SILENT_START_S`
+        into the trial (the robot holds, the trial could never end) stops it: `UsageError`
+        naming the device and what it heard (exit 2); its journal is removed. A fault after
+        data has flowed stays an event (the watchdog holds the robot until it is back)."""
         loop = self.loop
         wall0 = time.perf_counter()
         self.sink.start(wall0)
         step = max(1, int(round(step_s / loop.config.t_s)))
+        # the last sample of each step is looked at: a second's worth of steps with a reading
+        readings, enough = 0, max(1, int(round(1.0 / (step * loop.config.t_s))))
         while not loop.done:
             loop.advance(step)
+            if readings < enough:
+                i = loop.last.get("intensity", math.nan)
+                readings += i == i
+                if readings < enough and loop.t > SILENT_START_S:
+                    self._silent_from_the_start()
             if self.realtime:
                 ahead = loop.t - (time.perf_counter() - wall0)
                 if ahead > 0:
@@ -223,6 +267,21 @@ class Trial:
             if progress is not None:
                 progress(loop.progress)
         self.wall_s = time.perf_counter() - wall0
+
+    def _silent_from_the_start(self):
+        source = self.loop.source
+        counts = getattr(source, "counters", None)
+        counts = counts() if callable(counts) else counts
+        heard = ""
+        if isinstance(counts, dict):
+            flat = {}
+            for k, v in counts.items():
+                flat.update({f"{k} {kk}": vv for kk, vv in v.items()} if isinstance(v, dict) else {k: v})
+            heard = f" (heard: {', '.join(f'{k} {v}' for k, v in flat.items() if v) or 'nothing'})"
+        self.loop.recorder.close(remove=True)
+        raise UsageError(f"{source.name}: no reading to speak of in the first {SILENT_START_S:g} s of the "
+                         f"trial{heard}; "
+                         "the trial was stopped and nothing saved: check the board and its cable")
 
     # -- saving -------------------------------------------------------------------------
     def save(self):

@@ -1,5 +1,6 @@
 """Shared test set-up: hypothesis settings, and one private X server for every Tk test."""
 
+import gc
 import os
 import select
 import shutil
@@ -71,3 +72,13 @@ def xdisplay():
     except subprocess.TimeoutExpired:
         proc.kill()
     proc.stdout.close()
+
+
+@pytest.fixture(autouse=True)
+def _collect_garbage_on_the_main_thread(request):
+    """After a test with windows, collect its garbage here, on the main thread: Tk objects left
+    in reference cycles must never be finalised by the garbage collector running in another
+    thread (a serial reader's), which makes Tcl abort the whole process."""
+    yield
+    if "xdisplay" in request.fixturenames:
+        gc.collect()

@@ -2,6 +2,8 @@
 session files written with session_file: known delays, known scores, broken files."""
 
 import csv
+import io
+import os
 import shutil
 from pathlib import Path
 
@@ -44,9 +46,9 @@ def synthetic_trial(delay_s=0.8, gain=1.0, n=2400, seed=0, task="A", noise=0.0):
     return arrays, example_metadata(task=task, seed=seed)
 
 
-def write_trial(folder, participant, task, run, **kw):
+def write_trial(folder, participant, task, run, task_sha256=None, **kw):
     arrays, meta = synthetic_trial(task=task, seed=run, **kw)
-    meta.update(participant=participant, run=run)
+    meta.update(participant=participant, run=run, task_sha256=task_sha256)
     path = Path(folder) / f"sub-{participant}" / f"sub-{participant}_task-{task}_run-{run}.npz"
     path.parent.mkdir(parents=True, exist_ok=True)
     return write_session(path, arrays, meta)
@@ -260,6 +262,97 @@ def test_a_report_inside_the_study_folder_is_not_read_back(synthetic_study, tmp_
     second = analyze(root, root / "report2")     # report1's compensated copies are not trials
     assert len(second.trials) == len(first.trials) == 8
     assert len(second.derived) == 16     # compensated/ and gain_compensated/
+
+
+def test_a_symlink_or_a_byte_identical_copy_is_not_another_trial(synthetic_study, tmp_path, capsys):
+    root = tmp_path / "study"
+    shutil.copytree(synthetic_study, root)
+    original = root / "sub-01" / "sub-01_task-A_run-1.npz"
+    copy = root / "sub-01" / "sub-01_task-A_run-9.npz"
+    shutil.copyfile(original, copy)
+    link = root / "sub-01" / "zz_link.npz"
+    os.symlink(original.name, link)                  # relative, like `ln -s`
+    fam_link = root / "sub-02" / "zz_fam.npz"        # a duplicate without a reference too
+    os.symlink(root / "sub-02" / "sub-02_task-fam_run-1.npz", fam_link)
+    stream = io.StringIO()
+    report = analyze(root, tmp_path / "report", stream=stream)
+    lines = stream.getvalue().strip().splitlines()
+    assert len(lines) == 3 and all("duplicate" in line for line in lines)
+    assert lines[0] == ("analyze: skipped sub-01/sub-01_task-A_run-9.npz: a duplicate of "
+                        "sub-01/sub-01_task-A_run-1.npz")
+    assert "zz_link.npz" in lines[1] and "sub-02/zz_fam.npz" in lines[2]
+    assert report.duplicates == [(copy, original), (link, original),
+                                 (fam_link, root / "sub-02" / "sub-02_task-fam_run-1.npz")]
+    assert report.n_valid == 10 and len(report.trials) == 8 and len(report.other) == 2
+    assert not report.skipped and not report.splits
+    rows = {r["task"]: r for r in read_csv(tmp_path / "report" / "table1.csv")}
+    assert rows["A"]["n_trials"] == "4" and rows["B"]["n_trials"] == "4"
+    assert len(read_csv(tmp_path / "report" / "delays.csv")) == 8
+    md = (tmp_path / "report" / "report.md").read_text()
+    assert "Ignored 3 duplicate file(s)" in md and "`sub-01/zz_link.npz`" in md
+    # the command says it the same way, on stderr, and nothing else
+    assert run_analyze(str(root), str(tmp_path / "report2")) == 0
+    assert capsys.readouterr().err.strip().splitlines() == lines
+
+
+def test_a_content_identical_copy_is_not_another_trial(synthetic_study, tmp_path):
+    root = tmp_path / "study"
+    shutil.copytree(synthetic_study, root)
+    original = root / "sub-02" / "sub-02_task-B_run-2.npz"
+    s = read_session(original)
+    # the same arrays and metadata, written again (another zip: the metadata's keys in another order)
+    copy = write_session(root / "sub-02" / "sub-02_task-B_run-7.npz", s.arrays,
+                         dict(reversed(list(s.metadata.items()))))
+    assert copy.read_bytes() != original.read_bytes()
+    stream = io.StringIO()
+    report = analyze(root, tmp_path / "report", stream=stream)
+    assert stream.getvalue() == ("analyze: skipped sub-02/sub-02_task-B_run-7.npz: a duplicate of "
+                                 "sub-02/sub-02_task-B_run-2.npz\n")
+    assert report.duplicates == [(copy, original)] and len(report.trials) == 8
+    # one changed value (the seed) is another trial
+    other = write_session(root / "sub-02" / "sub-02_task-B_run-8.npz", s.arrays, {**s.metadata, "seed": 99})
+    stream = io.StringIO()
+    report = analyze(root, tmp_path / "report2", stream=stream)
+    assert len(report.duplicates) == 1 and len(report.trials) == 9
+    assert any(r.path == other for r in report.trials)
+    assert {r["task"]: r["n_trials"] for r in read_csv(tmp_path / "report2" / "table1.csv")} == {"A": "4", "B": "5"}
+
+
+def test_a_custom_task_with_a_taken_label_is_its_own_row(tmp_path):
+    root = tmp_path / "study"
+    sha_a, sha_b, custom = "a" * 64, "b" * 64, "f" * 64
+    for pid, d in (("01", 0.6), ("02", 1.2)):
+        write_fam(root, pid, delay_s=d, gain=0.8)
+        for run in (1, 2):
+            write_trial(root, pid, "A", run, task_sha256=sha_a, delay_s=d, noise=0.01)
+        write_trial(root, pid, "A", 5, task_sha256=custom, delay_s=d + 1.0, noise=0.01)
+        write_trial(root, pid, "B", 1, task_sha256=sha_b, delay_s=d, noise=0.01)
+    write_trial(root, "01", "B", 2, delay_s=0.6, noise=0.01)            # an older file: no hash
+    stream = io.StringIO()
+    out = tmp_path / "report"
+    report = analyze(root, out, stream=stream)
+    assert stream.getvalue().splitlines() == [
+        "analyze: task A: 2 different task definitions (task_sha256): reported as rows A, A@ffffffff",
+        "analyze: task B: 2 different task definitions (task_sha256): reported as rows B, B@nohash"]
+    assert report.splits == [("A", ["A", "A@ffffffff"]), ("B", ["B", "B@nohash"])]
+    table = read_csv(out / "table1.csv")
+    assert [(r["task"], r["n_trials"]) for r in table] == [("A", "4"), ("A@ffffffff", "2"), ("B", "2"),
+                                                          ("B@nohash", "1")]
+    assert sum(int(r["n_trials"]) for r in table) == len(report.trials) == 9
+    # the rows' trials are the rows' files, in delays.csv too
+    per_trial = read_csv(out / "delays.csv")
+    assert sorted(r["file"] for r in per_trial if r["task"] == "A@ffffffff") == [
+        "sub-01/sub-01_task-A_run-5.npz", "sub-02/sub-02_task-A_run-5.npz"]
+    assert [r["file"] for r in per_trial if r["task"] == "B@nohash"] == ["sub-01/sub-01_task-B_run-2.npz"]
+    assert {r.task for r in report.trials} == {r["task"] for r in table}
+    rows = {r["task"]: r for r in table}
+    custom_files = sorted(root.glob("sub-*/sub-*_task-A_run-5.npz"))
+    m = np.mean([float(read_session(f).map_score) for f in custom_files])
+    assert float(rows["A@ffffffff"]["map_score_mean"]) == pytest.approx(m, rel=1e-5)
+    assert float(rows["A@ffffffff"]["delay_s_mean"]) > float(rows["A"]["delay_s_mean"]) + 0.9
+    md = (out / "report.md").read_text()
+    assert "Task A: 2 different task definitions" in md and "A, A@ffffffff" in md
+    assert "| A@ffffffff | 2 |" in (out / "table1.md").read_text()
 
 
 def test_export_csv_round_trips_the_samples(tmp_path, capsys):

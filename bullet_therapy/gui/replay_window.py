@@ -126,5 +126,13 @@ def _path_of(session):
 
 
 def run(file, speed=1.0):
-    """``bullet-therapy replay FILE.npz [--speed X]``."""
-    return ReplayWindow(file, speed=speed).run()
+    """``bullet-therapy replay FILE.npz [--speed X]``; a display that cannot be reached is
+    one line (UsageError, exit 2), not a traceback."""
+    from bullet_therapy.errors import UsageError
+
+    try:
+        root = tk.Tk(className="bullet_therapy")
+    except tk.TclError as e:
+        raise UsageError(f"bullet-therapy replay: cannot open a window ({str(e).splitlines()[0]}); "
+                         "`bullet-therapy analyze` makes figures without one") from None
+    return ReplayWindow(file, speed=speed, root=root).run()
