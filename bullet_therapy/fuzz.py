@@ -9,7 +9,6 @@ pass is ``python -m bullet_therapy.fuzz --cases 10000`` (see the README for the 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import copy
 import io
 import json
@@ -33,6 +32,8 @@ class Outcome:
     refused: int = 0
     crashed: int = 0
     crashes: list = field(default_factory=list)
+    peak_mb: float = 0.0         # subprocess doors: the largest resident memory of any case
+    slowest_s: float = 0.0
 
     @property
     def tried(self):
@@ -209,53 +210,192 @@ def fuzz_session_files(cases, seed=0):
     return out
 
 
-# -- command-line arguments ---------------------------------------------------------------
+# -- the real commands, in subprocesses ----------------------------------------------------
+
+#: Per case: a command that runs longer than this hangs; one that needs more memory blows up.
+CASE_TIMEOUT_S = 60.0
+CASE_MEMORY_BYTES = 3 << 30
+#: Exit statuses a command may end with (DESIGN.md section 7); anything else is a crash.
+_EXPECTED_EXITS = {0, 2, 3, 4}
+
+_TINY_TASK = {"name": "tiny", "start_deg": [0, 40, 90], "waypoints_deg": [[0, 40, 90], [0, 43, 90]],
+              "speed_deg_s": 3.0, "clouds": [{"center_deg": [0, 42, 90], "intensity": 0.8}]}
 
 _WORDS = ["gui", "trial", "study", "analyze", "replay", "recover", "calibrate", "export",
           "--headless", "--task", "--input", "--audio", "--side", "--participant", "--run", "--seed",
           "--duration", "--t-s", "--realtime", "--discomfort-stop", "--hold-timeout", "--rom",
           "--out", "--participants", "--repetitions", "--tasks", "--jobs", "--csv", "--autostart",
-          "A", "B", "free", "fam", "nope.json", "sim", "keyboard", "serial:", "serial:auto", "left",
-          "middle", "0", "-1", "1e9", "nan", "x", "SE<=110", "SE<<3", "", "--", "-h"]
+          "--delay-source", "--fig4", "--speed",
+          "A", "free", "fam", "nope.json", "sim", "keyboard", "serial:", "serial:auto", "left",
+          "middle", "0", "-1", "1", "0.5", "1e9", "nan", "x", "SE<=110", "SE<<3", "", "--", "-h",
+          "@TINY", "@OUT", "@SESSION", "@JOURNAL", "@DIR", "日本", "a b"]
+
+
+#: Commands that work on the fixtures (`_fixtures`), each fuzzed by a few random edits.
+_BASES = [["trial", "--headless", "--task", "@TINY", "--out", "@OUT"],
+          ["trial", "--headless", "--task", "free", "--duration", "0.5", "--out", "@OUT"],
+          ["gui", "--task", "@TINY", "--out", "@OUT"],
+          ["study", "--participants", "1", "--repetitions", "1", "--tasks", "@TINY", "--out", "@OUT"],
+          ["analyze", "@DIR", "--out", "@OUT"],
+          ["export", "@SESSION", "--csv"],
+          ["recover", "@JOURNAL"],
+          ["replay", "@SESSION"],
+          ["calibrate", "serial:auto"]]
+
+
+@dataclass
+class _Run:
+    status: int
+    stderr: str
+    seconds: float
+    peak_mb: float
+    timed_out: bool
+
+
+def _run_command(argv, cwd, timeout=CASE_TIMEOUT_S, env=None):
+    """``bullet-therapy ARGV`` as a user would run it: a subprocess with no display, a time and
+    a memory limit; returns its status, stderr, wall time and peak resident memory."""
+    import os
+    import resource
+    import subprocess
+
+    def limit():                    # in the child, before it runs
+        resource.setrlimit(resource.RLIMIT_AS, (CASE_MEMORY_BYTES, CASE_MEMORY_BYTES))
+
+    root = Path(__file__).resolve().parent.parent
+    cmd = [sys.executable, "-m", "bullet_therapy.cli", *argv]
+    environment = {k: v for k, v in (env or os.environ).items() if k != "DISPLAY"}
+    environment["PYTHONPATH"] = str(root) + os.pathsep + environment.get("PYTHONPATH", "")
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(cmd, cwd=cwd, env=environment, stdin=subprocess.DEVNULL,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, preexec_fn=limit)
+    timed_out = False
+    try:
+        _, err = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        _, err = proc.communicate()
+        timed_out = True
+    # the largest resident memory of any child so far (Linux: kB): the door's peak
+    peak = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024.0
+    return _Run(proc.returncode, err.decode("utf-8", "replace"), time.perf_counter() - t0, peak, timed_out)
+
+
+def _judge(out, what, run):
+    """Sort one command's outcome: accepted (0, 3, 4), refused (2 and one line) or crashed
+    (a traceback, exit 1, a signal, a hang, a blow-up, or a refusal of more than one line)."""
+    text = run.stderr.strip()
+    lines = [line for line in text.splitlines() if line.strip() and not line.startswith(("task ", "audio:"))]
+    if run.timed_out:
+        out.crash(what, RuntimeError(f"hung: no exit in {CASE_TIMEOUT_S:g} s"))
+    elif "Traceback" in text or run.status not in _EXPECTED_EXITS:
+        out.crash(what, RuntimeError(f"exit {run.status}: {text[-300:]}"))
+    elif run.status == 2 and not lines:
+        out.crash(what, RuntimeError("exit 2 without a word on stderr"))
+    elif run.status == 2:        # one line per thing refused (analyze, recover: one per file)
+        out.refused += 1
+    else:
+        out.accepted += 1
+    out.peak_mb = max(out.peak_mb, run.peak_mb)
+    out.slowest_s = max(out.slowest_s, run.seconds)
+
+
+def _fixtures(tmp):
+    """Files the fuzzed arguments can name: a tiny task, a session, a journal, a folder."""
+    from .session_file import empty_arrays, example_metadata, write_session
+
+    tmp = Path(tmp)
+    (tmp / "tiny.json").write_text(json.dumps(_TINY_TASK))
+    ax = [np.arange(-90, 91, 4.0), np.arange(-20, 161, 4.0), np.arange(0, 145, 4.0)]
+    arrays = empty_arrays(*ax, n=50)
+    arrays["t"] = np.arange(50) * 0.01
+    arrays["intensity"] = np.linspace(0, 1, 50)
+    (tmp / "d").mkdir(exist_ok=True)
+    write_session(tmp / "d" / "sub-01_task-free_run-1.npz", arrays, example_metadata())
+    (tmp / "sub-01_task-x_run-1.journal").write_bytes(b"BTJ1")
+    return {"@TINY": str(tmp / "tiny.json"), "@OUT": str(tmp / "out"), "@DIR": str(tmp / "d"),
+            "@SESSION": str(tmp / "d" / "sub-01_task-free_run-1.npz"),
+            "@JOURNAL": str(tmp / "sub-01_task-x_run-1.journal")}
 
 
 def fuzz_arguments(cases, seed=0):
-    """Random argument lists through the real `cli.main`; the commands that would run a
-    trial or open a window are replaced by a no-op after parsing (the parse is what is fuzzed)."""
-    from . import cli
-
+    """Random argument lists through the real command line, each in its own subprocess (no
+    display, a time and a memory limit): trials, studies, analyses, exports, recoveries
+    really run, on a tiny task and small files, so a refusal must come from the handler
+    itself and a crash anywhere is seen."""
     rng = random.Random(seed)
     out = Outcome("arguments")
-    saved = dict(cli.HANDLERS)
-    for name in ("gui", "trial", "study", "replay", "calibrate"):
-        cli.HANDLERS[name] = lambda args: 0
-    try:
+    with tempfile.TemporaryDirectory() as tmp:
+        named = _fixtures(tmp)
         for _ in range(cases):
-            argv = [rng.choice(_WORDS) for _ in range(rng.randint(0, 6))]
-            err = io.StringIO()
-            try:
-                with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
-                    status = cli.main(argv)
-            except SystemExit as e:          # --help
-                status = e.code or 0
-            except Exception as e:   # noqa: BLE001
-                out.crash(argv, e)
-                continue
-            text = err.getvalue().strip()
-            if status == 0:
-                out.accepted += 1
-            elif status == 2 and _one_line(text) and "Traceback" not in text:
-                out.refused += 1
-            else:
-                out.crash(argv, RuntimeError(f"exit {status}: {text[:200]}"))
-    finally:
-        cli.HANDLERS.clear()
-        cli.HANDLERS.update(saved)
+            # a command that works, then 0-2 random edits: most cases reach a real handler
+            words = list(rng.choice(_BASES))
+            for _ in range(rng.choice([0, 0, 0, 1, 1, 2])):
+                op, k = rng.random(), rng.randrange(len(words) + 1)
+                if op < 0.4:
+                    words.insert(k, rng.choice(_WORDS))
+                elif op < 0.8 and k < len(words):
+                    words[k] = rng.choice(_WORDS)
+                elif k < len(words):
+                    del words[k]
+            argv = [named.get(w, w) for w in words]
+            _judge(out, argv, _run_command(argv, cwd=tmp))
     return out
 
 
+def fuzz_files_through_commands(cases, seed=0):
+    """Corrupted session files and journals through the real ``analyze``, ``export``,
+    ``replay`` (it reads the file before it looks for a display) and ``recover``, each in its
+    own subprocess with a time and a memory limit."""
+    rng = random.Random(seed)
+    out = Outcome("file commands")
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        good = Path(_sample_session(tmp / "good.npz")).read_bytes()
+        for k in range(cases):
+            case = tmp / f"case{k}"
+            case.mkdir()
+            path = case / "sub-01_task-A_run-1.npz"
+            # now and then the good file itself: the command must also work on it
+            path.write_bytes(good if rng.random() < 0.2 else _corrupt(good, rng))
+            journal = case / "sub-01_task-A_run-2.journal"
+            journal.write_bytes(_corrupt_journal(rng))
+            command = rng.choice(["analyze", "export", "replay", "recover"])
+            argv = {"analyze": ["analyze", str(case), "--out", str(case / "report")],
+                    "export": ["export", str(path), "--csv"],
+                    "replay": ["replay", str(path)],
+                    "recover": ["recover", str(case), "--out", str(case / "rec")]}[command]
+            _judge(out, argv, _run_command(argv, cwd=case))
+    return out
+
+
+def _corrupt_journal(rng):
+    import struct
+
+    magic = b"BTJ1"
+
+    def chunk(kind, payload):
+        return struct.pack("<cI", kind, len(payload)) + payload
+
+    header = {"metadata": {"participant": "01"}, "task": dict(_TINY_TASK), "run": 2, "n_columns": 12}
+    r = rng.random()
+    if r < 0.2:
+        return bytes(rng.getrandbits(8) for _ in range(rng.randint(0, 300)))
+    if r < 0.4:
+        header[rng.choice(list(header))] = copy.deepcopy(rng.choice(_JUNK))
+    data = magic + chunk(b"H", json.dumps(header).encode())
+    rows = np.zeros((rng.randint(0, 20), rng.choice([12, 12, 5])))
+    data += chunk(b"S", rows.astype("<f8").tobytes())
+    if rng.random() < 0.5:
+        cut = rng.randrange(len(data))
+        data = data[:cut]
+    return data
+
+
 FUZZERS = {"serial": fuzz_serial, "tasks": fuzz_tasks, "sessions": fuzz_session_files,
-           "arguments": fuzz_arguments}
+           "arguments": fuzz_arguments, "file commands": fuzz_files_through_commands}
+#: Doors whose cases each start a Python process (about a second each): fewer of them.
+_SLOW = {"arguments": 20, "file commands": 20}
 
 
 def main(argv=None):
@@ -266,9 +406,12 @@ def main(argv=None):
     crashed = 0
     for name, fuzzer in FUZZERS.items():
         n = a.cases if name != "sessions" else max(1, a.cases // 10)
+        n = max(1, n // _SLOW[name]) if name in _SLOW else n
         t0 = time.perf_counter()
         o = fuzzer(n, a.seed)
-        print(f"{o}  {time.perf_counter() - t0:6.1f} s")
+        extra = (f"  peak memory {o.peak_mb:.0f} MB, slowest case {o.slowest_s:.1f} s"
+                 if name in _SLOW else "")
+        print(f"{o}  {time.perf_counter() - t0:6.1f} s{extra}")
         for c in o.crashes:
             print("   crash:", c)
         crashed += o.crashed

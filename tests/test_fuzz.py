@@ -1,12 +1,18 @@
-"""A short pass of every fuzzer (the long one is `python -m bullet_therapy.fuzz`, in the README)."""
+"""A short pass of every fuzzer (the long one is `python -m bullet_therapy.fuzz`, in the README).
+
+The in-process doors (serial lines, task definitions, session files) take thousands of cases;
+the argument and file-command doors run the real command line in a subprocess per case
+(about a second each), so a dozen each here."""
 
 import pytest
 
-from bullet_therapy.fuzz import fuzz_arguments, fuzz_serial, fuzz_session_files, fuzz_tasks
+from bullet_therapy.fuzz import (fuzz_arguments, fuzz_files_through_commands, fuzz_serial,
+                                 fuzz_session_files, fuzz_tasks)
 
 
 @pytest.mark.parametrize("fuzzer, cases", [(fuzz_serial, 5000), (fuzz_tasks, 2000),
-                                           (fuzz_session_files, 300), (fuzz_arguments, 300)])
+                                           (fuzz_session_files, 300), (fuzz_arguments, 14),
+                                           (fuzz_files_through_commands, 12)])
 def test_no_door_crashes_and_each_both_accepts_and_refuses(fuzzer, cases):
     out = fuzzer(cases, seed=1)
     assert out.crashed == 0, out.crashes

@@ -19,8 +19,7 @@ FORBIDDEN_IN_CORE = {"pybullet", "tkinter", "serial", "sounddevice", "simpleaudi
                      "argparse"}
 #: The simulation modules: the only importers of pybullet.
 SIMULATION = {"world", "reachability"}
-#: The top of the program: nothing imports these (the fuzzer drives the CLI's parser, so it
-#: stands above it).
+#: The top of the program: nothing imports these (the fuzzer runs the CLI in subprocesses).
 ENTRY_POINTS = {"cli", "fuzz"}
 
 
@@ -113,7 +112,7 @@ def test_nothing_imports_the_entry_points():
     for m, (_, deps) in GRAPH.items():
         for entry in ENTRY_POINTS:
             target = f"bullet_therapy.{entry}"
-            if m != target and not (entry == "cli" and m == "bullet_therapy.fuzz"):
+            if m != target:
                 assert target not in deps, f"{_short(m)} imports {entry}"
 
 
