@@ -474,7 +474,7 @@ def _check_declared_size(path, where):
     try:
         with zipfile.ZipFile(path) as z:
             declared = sum(i.file_size for i in z.infolist())
-    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as e:
+    except Exception as e:  # noqa: BLE001 - BadZipFile, NotImplementedError (a flipped version), ...
         raise SessionFileError(where, None, f"damaged .npz archive ({type(e).__name__}: {e})") from None
     if declared > MAX_SESSION_BYTES:
         raise SessionFileError(where, None, f"declares {declared:,} bytes uncompressed; a session "
