@@ -155,6 +155,8 @@ def build_parser():
     p.add_argument("file", metavar="FILE.npz")
     p.add_argument("--speed", type=_positive_float, default=1.0, metavar="X",
                    help="playback speed, 1 = real time (+ and - change it while playing). Default: 1")
+    p.add_argument("--close-at-end", action="store_true",
+                   help="close the window when the playback reaches the end (for scripts)")
 
     p = sub.add_parser("recover", help="assemble a trial cut short (crash, kill) into its .npz",
                        description="Assemble the journals a crash or a kill left behind into session "
@@ -227,7 +229,7 @@ def _cmd_replay(args):
                          "`bullet-therapy analyze` makes figures without one")
     from .gui import replay_window
 
-    return replay_window.run(args.file, speed=args.speed)
+    return replay_window.run(args.file, speed=args.speed, close_at_end=args.close_at_end)
 
 
 def _cmd_recover(args):

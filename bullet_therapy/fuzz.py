@@ -9,6 +9,7 @@ pass is ``python -m bullet_therapy.fuzz --cases 10000`` (see the README for the 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import copy
 import io
 import json
@@ -252,9 +253,10 @@ class _Run:
     timed_out: bool
 
 
-def _run_command(argv, cwd, timeout=CASE_TIMEOUT_S, env=None):
-    """``bullet-therapy ARGV`` as a user would run it: a subprocess with no display, a time and
-    a memory limit; returns its status, stderr, wall time and peak resident memory."""
+def _run_command(argv, cwd, timeout=CASE_TIMEOUT_S, env=None, display=None):
+    """``bullet-therapy ARGV`` as a user would run it: a subprocess with no display (or
+    ``display``), a time and a memory limit; returns its status, stderr, wall time and peak
+    resident memory."""
     import os
     import resource
     import subprocess
@@ -265,6 +267,8 @@ def _run_command(argv, cwd, timeout=CASE_TIMEOUT_S, env=None):
     root = Path(__file__).resolve().parent.parent
     cmd = [sys.executable, "-m", "bullet_therapy.cli", *argv]
     environment = {k: v for k, v in (env or os.environ).items() if k != "DISPLAY"}
+    if display is not None:
+        environment["DISPLAY"] = display
     environment["PYTHONPATH"] = str(root) + os.pathsep + environment.get("PYTHONPATH", "")
     t0 = time.perf_counter()
     proc = subprocess.Popen(cmd, cwd=cwd, env=environment, stdin=subprocess.DEVNULL,
@@ -343,13 +347,38 @@ def fuzz_arguments(cases, seed=0):
     return out
 
 
+@contextlib.contextmanager
+def _xvfb():
+    """A private X server for the replay window (its display name), or None without Xvfb."""
+    import select
+    import shutil
+    import subprocess
+
+    if shutil.which("Xvfb") is None:
+        yield None
+        return
+    proc = subprocess.Popen(["Xvfb", "-displayfd", "1", "-screen", "0", "1280x1024x24", "-nolisten", "tcp"],
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
+    ready, _, _ = select.select([proc.stdout], [], [], 15.0)
+    line = proc.stdout.readline().decode("ascii", "replace").strip() if ready else ""
+    try:
+        yield f":{line}" if line.isdigit() else None
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(5)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+        proc.stdout.close()
+
+
 def fuzz_files_through_commands(cases, seed=0):
     """Corrupted session files and journals through the real ``analyze``, ``export``,
-    ``replay`` (it reads the file before it looks for a display) and ``recover``, each in its
-    own subprocess with a time and a memory limit."""
+    ``replay`` (in a window on a private Xvfb when there is one, closing at the end) and
+    ``recover``, each in its own subprocess with a time and a memory limit."""
     rng = random.Random(seed)
     out = Outcome("file commands")
-    with tempfile.TemporaryDirectory() as tmp:
+    with tempfile.TemporaryDirectory() as tmp, _xvfb() as display:
         tmp = Path(tmp)
         good = Path(_sample_session(tmp / "good.npz")).read_bytes()
         for k in range(cases):
@@ -363,9 +392,9 @@ def fuzz_files_through_commands(cases, seed=0):
             command = rng.choice(["analyze", "export", "replay", "recover"])
             argv = {"analyze": ["analyze", str(case), "--out", str(case / "report")],
                     "export": ["export", str(path), "--csv"],
-                    "replay": ["replay", str(path)],
+                    "replay": ["replay", str(path), "--speed", "50", "--close-at-end"],
                     "recover": ["recover", str(case), "--out", str(case / "rec")]}[command]
-            _judge(out, argv, _run_command(argv, cwd=case))
+            _judge(out, argv, _run_command(argv, cwd=case, display=display if command == "replay" else None))
     return out
 
 

@@ -125,7 +125,7 @@ def _path_of(session):
     return phase_waypoints(session.alpha_ref_deg, float(session.metadata.get("t_s", 0.01)))
 
 
-def run(file, speed=1.0):
+def run(file, speed=1.0, close_at_end=False):
     """``bullet-therapy replay FILE.npz [--speed X]``; a display that cannot be reached is
     one line (UsageError, exit 2), not a traceback."""
     from bullet_therapy.errors import UsageError
@@ -135,4 +135,4 @@ def run(file, speed=1.0):
     except tk.TclError as e:
         raise UsageError(f"bullet-therapy replay: cannot open a window ({str(e).splitlines()[0]}); "
                          "`bullet-therapy analyze` makes figures without one") from None
-    return ReplayWindow(file, speed=speed, root=root).run()
+    return ReplayWindow(file, speed=speed, root=root, close_at_end=close_at_end).run()
