@@ -87,7 +87,10 @@ def _trial_options(p):
     g.add_argument("--realtime", action="store_true",
                    help="pace a headless trial to the wall clock (implied by a real input device)")
     g.add_argument("--pybullet-gui", action="store_true",
-                   help="open PyBullet's own 3-D window, paced to real time")
+                   help="open PyBullet's own 3-D window, paced to real time (needs an X display with GLX "
+                        "and a 24-bit visual)")
+    g.add_argument("--pybullet-panels", action="store_true",
+                   help="with --pybullet-gui: show the window's own side panels too")
     g.add_argument("--discomfort-stop", type=_level, default=None, metavar="LEVEL",
                    help="hold the robot when the input stays at or above LEVEL (0-1) for 0.5 s")
     g.add_argument("--hold-timeout", type=_positive_float, default=5.0, metavar="S",
@@ -183,6 +186,7 @@ def spec_from_args(args):
     return TrialSpec(task=args.task, side=args.side, participant=args.participant, run=args.run,
                      seed=args.seed, input=args.input, audio=args.audio, t_s=args.t_s,
                      duration_s=args.duration, realtime=args.realtime, pybullet_gui=args.pybullet_gui,
+                     pybullet_panels=args.pybullet_panels,
                      discomfort_stop=args.discomfort_stop,
                      # in the GUI the operator decides how long a hold may last
                      hold_timeout_s=args.hold_timeout if args.command == "trial" else None,

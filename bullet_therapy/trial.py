@@ -59,6 +59,8 @@ MAX_TRIAL_S = 4 * 3600.0
 SAMPLE_BYTES = 8 * 12
 #: An input silent for this long from the start of a trial stops it (exit 2).
 SILENT_START_S = 5.0
+#: PyBullet's window shows the elbow's trail and the discomfort this often (session time).
+SHOW_EVERY_S = 0.1
 AUDIO_CHOICES = ("auto",) + LIVE_AUDIO + ("wav", "none")
 
 
@@ -82,6 +84,7 @@ class TrialSpec:
     duration_s: float | None = None
     realtime: bool = False
     pybullet_gui: bool = False
+    pybullet_panels: bool = False
     discomfort_stop: float | None = None
     hold_timeout_s: float | None = 5.0
     rom: str | None = None
@@ -168,6 +171,7 @@ class Trial:
         self.saved = None
         self.interrupted = None           # "SIGINT", "SIGTERM", ... once asked to stop
         self.wall_s = 0.0
+        self._shown_t = -1.0
 
     @classmethod
     def open(cls, spec, source=None, sink=None, accelerated_audio_note=True):
@@ -196,9 +200,12 @@ class Trial:
             n = length / spec.t_s
             raise UsageError(f"{task.source}: the trial would last {length:.4g} s ({n:.3g} samples, about "
                              f"{n * SAMPLE_BYTES / 2 ** 20:.3g} MB); the limit is {MAX_TRIAL_S:g} s")
-        if spec.pybullet_gui and sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
-            raise UsageError("--pybullet-gui: no display (DISPLAY is not set): PyBullet's window needs "
-                             "an X server; run without --pybullet-gui, or under one (e.g. xvfb-run)")
+        if spec.pybullet_gui and sys.platform.startswith("linux"):
+            from .display_probe import gl_display_problem
+
+            problem = gl_display_problem()      # before p.connect(p.GUI), which can end the process
+            if problem:
+                raise UsageError(f"--pybullet-gui: {problem}")
         opened = []
         try:
             if source is None:
@@ -218,7 +225,8 @@ class Trial:
             # The trial's seed drives the simulated participant; the world's only picks IK
             # restarts for its posture before settling (which re-solves it from the checked
             # path), so it is fixed, and a new world for the same set-up is quick.
-            world = TherapyWorld(side=spec.side, gui=spec.pybullet_gui, seed=0)
+            world = TherapyWorld(side=spec.side, gui=spec.pybullet_gui, seed=0,
+                                 panels=spec.pybullet_panels)
             opened.append(world)
             loop = TrialLoop(task, world, source, config, audio=sink, recorder=JournalRecorder(out))
         except BaseException:
@@ -229,8 +237,11 @@ class Trial:
 
     # -- running ------------------------------------------------------------------------
     def begin(self):
-        """Check the path, settle the robot at the start pose, log t = 0 (the first beep)."""
+        """Check the path, settle the robot at the start pose, log t = 0 (the first beep); with
+        PyBullet's window, draw the task's path in it."""
         self.loop.begin()
+        if getattr(self.loop.world, "gui", False):
+            self.loop.world.show_path(self.loop.task.path(1.0))
 
     def interrupt(self, why):
         """Stop at the next sample, as the operator's End trial does (saved; ``why`` is logged)."""
@@ -253,8 +264,17 @@ class Trial:
         step = max(1, int(round(step_s / loop.config.t_s)))
         # the last sample of each step is looked at: a second's worth of steps with a reading
         readings, enough = 0, max(1, int(round(1.0 / (step * loop.config.t_s))))
+        pace = RealtimeFactor() if self.realtime else None
         while not loop.done:
             loop.advance(step)
+            self.show_3d()
+            if pace is not None:
+                slow = pace.update(time.perf_counter() - wall0, loop.t)
+                if slow is not None:
+                    loop.event("realtime_factor_low", f"{slow:.2f}x over {RealtimeFactor.WINDOW_S:g} s")
+                    print(f"bullet-therapy: the trial runs at {slow:.2f}x real time (the 3-D window or the "
+                          "machine cannot keep up); the session clock stays the samples' own, so the data "
+                          "is right, but the participant's experience is slowed", file=sys.stderr)
             if readings < enough:
                 i = loop.last.get("intensity", math.nan)
                 readings += i == i
@@ -267,6 +287,17 @@ class Trial:
             if progress is not None:
                 progress(loop.progress)
         self.wall_s = time.perf_counter() - wall0
+
+    def show_3d(self):
+        """With PyBullet's window: the estimated elbow's trail and the discomfort pressed, at
+        most every `SHOW_EVERY_S` of session time (the world draws them)."""
+        loop = self.loop
+        if not getattr(loop.world, "gui", False) or not loop.last:
+            return
+        if loop.t - self._shown_t < SHOW_EVERY_S:
+            return
+        self._shown_t = loop.t
+        loop.world.show_state(loop.last["alpha_hat"], loop.last["intensity"])
 
     def _silent_from_the_start(self):
         source = self.loop.source
@@ -335,6 +366,32 @@ class Trial:
         except Exception:  # noqa: BLE001 - closing must never hide what happened before
             pass
         self.loop.recorder.close(remove=False)
+
+
+class RealtimeFactor:
+    """Whether a trial on the wall clock keeps real time: `update` (wall s, session s) returns
+    the factor once, the first time it has stayed below `THRESHOLD` over `WINDOW_S` of wall
+    time (a sustained slowness, not one stall), else None."""
+
+    WINDOW_S = 5.0
+    THRESHOLD = 0.95
+
+    def __init__(self):
+        self._history = []
+        self.reported = False
+
+    def update(self, wall_s, session_s):
+        self._history.append((wall_s, session_s))
+        while len(self._history) > 2 and wall_s - self._history[1][0] >= self.WINDOW_S:
+            self._history.pop(0)
+        w0, s0 = self._history[0]
+        if self.reported or wall_s - w0 < self.WINDOW_S:
+            return None
+        factor = (session_s - s0) / (wall_s - w0)
+        if factor < self.THRESHOLD:
+            self.reported = True
+            return factor
+        return None
 
 
 def _run_of(path):

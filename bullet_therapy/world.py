@@ -74,6 +74,25 @@ class _Silenced:
         return False
 
 
+_C_STDOUT_MOVED = False
+
+
+def _move_c_stdout_to_stderr():
+    """File descriptor 1 becomes stderr; ``sys.stdout`` writes to a copy of the real stdout."""
+    global _C_STDOUT_MOVED
+    if _C_STDOUT_MOVED:
+        return
+    sys_ = __import__("sys")
+    try:
+        sys_.stdout.flush()
+        keep = os.dup(1)
+        os.dup2(2, 1)
+    except (OSError, AttributeError, ValueError):
+        return
+    sys_.stdout = os.fdopen(keep, "w", buffering=1, encoding="utf-8", errors="replace")
+    _C_STDOUT_MOVED = True
+
+
 with _Silenced():
     import pybullet as p  # noqa: E402
 
@@ -342,7 +361,7 @@ class TherapyWorld:
     """
 
     def __init__(self, side="left", placement=None, tie=BraceTie(), upper_arm_m=UPPER_ARM_M,
-                 gui=False, seed=0, human=None, controller=None, start_deg=(0.0, 0.0, 90.0),
+                 gui=False, seed=0, human=None, controller=None, start_deg=(0.0, 0.0, 90.0), panels=False,
                  profile=False, solver="dantzig", solver_iterations=10):
         if side not in ("left", "right"):
             raise ValueError(f"side: expected 'left' or 'right', got {side!r}")
@@ -358,7 +377,13 @@ class TherapyWorld:
         self._mode = "therapy"
         self._closed = False
 
-        self.cid = p.connect(p.GUI if gui else p.DIRECT)
+        # PyBullet's window announces its threads, its OpenGL vendor and its shutdown on stdout,
+        # from its own thread, at any time: its C-level stdout goes to stderr for good, and
+        # Python's stdout keeps the real one, so the CLI's stdout stays its one line.
+        if gui:
+            _move_c_stdout_to_stderr()
+        with _Silenced():
+            self.cid = p.connect(p.GUI if gui else p.DIRECT)
         if self.cid < 0:
             raise RuntimeError("could not start PyBullet (no display for the GUI?)")
         c = self.cid
@@ -373,9 +398,12 @@ class TherapyWorld:
             if solver == "dantzig":
                 p.setPhysicsEngineParameter(constraintSolverType=p.CONSTRAINT_SOLVER_LCP_DANTZIG,
                                             physicsClientId=c)
+        self._trail_last = None
         if gui:
-            p.configureDebugVisualizer(p.COV_ENABLE_GUI, 0, physicsClientId=c)
-            p.resetDebugVisualizerCamera(1.8, 150, -20, list(self.placement.p * 0.5), physicsClientId=c)
+            # the window's own panels only when asked for; the camera on the person and the robot
+            p.configureDebugVisualizer(p.COV_ENABLE_GUI, 1 if panels else 0, physicsClientId=c)
+            p.resetDebugVisualizerCamera(1.5, 150, -22, list(self.placement.p * 0.5 + [0, 0, 0.1]),
+                                         physicsClientId=c)
 
         urdf_dir = assets_dir() / "urdf"
         self.robot = p.loadURDF(str(urdf_dir / "iiwa7.urdf"), [0, 0, 0], [0, 0, 0, 1], useFixedBase=True,
@@ -1005,17 +1033,57 @@ class TherapyWorld:
             "steps": self._n,
         }
 
+    # -- PyBullet's own window ---------------------------------------------------------
+    def elbow_world(self, alpha_deg):
+        """Where the elbow is at shoulder state ``alpha_deg`` ((3,) or (N, 3)), robot base frame,
+        for the GH centre the estimate assumes."""
+        p_s, _ = elbow_pose(np.asarray(alpha_deg, dtype=float), self.side, self.L)
+        return self._gh + p_s @ self._R_pl.T
+
+    def show_path(self, alpha_path_deg):
+        """Draw the task's path (the elbow's, blue) in PyBullet's window."""
+        if not self.gui:
+            return
+        pts = self.elbow_world(np.asarray(alpha_path_deg, dtype=float).reshape(-1, 3))
+        for a, b in zip(pts[:-1].tolist(), pts[1:].tolist()):
+            p.addUserDebugLine(a, b, [0.1, 0.4, 1.0], 2.0, physicsClientId=self.cid)
+
+    def show_state(self, alpha_hat_deg, intensity):
+        """Extend the estimated elbow's trail (red) and colour the arm by the discomfort
+        pressed (grey at 0 through red to yellow at 1, the map's 'hot' scale), in PyBullet's
+        window: what the map records, seen in 3-D."""
+        if not self.gui:
+            return
+        here = self.elbow_world(alpha_hat_deg).tolist()
+        if self._trail_last is not None:
+            p.addUserDebugLine(self._trail_last, here, [0.9, 0.1, 0.1], 3.0, physicsClientId=self.cid)
+        self._trail_last = here
+        i = float(intensity) if intensity == intensity else 0.0
+        colour = ([0.85, 0.7, 0.6, 1.0] if i <= 0.02
+                  else [1.0, min(1.0, 2.0 * max(i - 0.5, 0.0)), 0.0, 1.0] if i > 0.5
+                  else [0.5 + i, 0.1, 0.1, 1.0])
+        for link in (2, 3):                  # the humerus and the forearm
+            p.changeVisualShape(self.body, link, rgbaColor=colour, physicsClientId=self.cid)
+
+    @property
+    def renderer(self):
+        """What draws `camera_image`: PyBullet's OpenGL renderer where this world has an OpenGL
+        context (its own window), TinyRenderer (the CPU) otherwise."""
+        return "OpenGL" if self.gui else "TinyRenderer"
+
     def camera_image(self, width=320, height=240, distance=1.9, yaw=150.0, pitch=-20.0):
         """A small RGB view of the robot and the person, ``(height, width, 3)`` uint8.
 
-        Rendered on the CPU by PyBullet's TinyRenderer (works in DIRECT mode, no display;
-        about 4 ms at 320 x 240), from the viewpoint of PyBullet's own window (a therapist
-        standing in front of the person and the robot). The GUI calls it at about 10 Hz."""
+        Rendered by `renderer`: TinyRenderer on the CPU works in DIRECT mode with no display
+        (about 4 ms at 320 x 240); with PyBullet's window open its OpenGL context draws it.
+        From the viewpoint of PyBullet's own window (a therapist standing in front of the
+        person and the robot). The GUI calls it at about 10 Hz."""
         target = list(self.placement.p * 0.5)
         view = p.computeViewMatrixFromYawPitchRoll(target, distance, yaw, pitch, 0.0, 2)
         proj = p.computeProjectionMatrixFOV(50.0, width / height, 0.05, 10.0)
+        renderer = p.ER_BULLET_HARDWARE_OPENGL if self.gui else p.ER_TINY_RENDERER
         _, _, rgba, _, _ = p.getCameraImage(int(width), int(height), view, proj,
-                                            renderer=p.ER_TINY_RENDERER,
+                                            renderer=renderer,
                                             flags=p.ER_NO_SEGMENTATION_MASK,
                                             physicsClientId=self.cid)
         rgba = np.asarray(rgba, dtype=np.uint8).reshape(int(height), int(width), 4)

@@ -86,6 +86,8 @@ class TrialController:
         if self.driver is None:
             return 0, False
         ran = self.driver.tick(lookahead_s=lookahead_s)
+        if ran:
+            self.trial.show_3d()          # PyBullet's window, when it is open
         over = self.active and (self.loop.done or self.driver.ended)
         if over:
             self.state = "ended"

@@ -1470,8 +1470,9 @@ class OperatorApp:
                 "physics lag": (f"{1000 * now_lag:.1f} ms now, {1000 * worst:.1f} max" if running
                                 else f"{1000 * worst:.1f} ms max in the trial"),
                 "redraw": f"{self.frames.rate():.0f} fps, map {self.map_puts.rate():.0f}/s",
-                "3-D view": (f"{1000 * self._camera_cost:.1f} ms a frame at 10 Hz" if self.var_camera.get()
-                             and not self.trial_args.pybullet_gui else "off"),
+                "3-D view": (f"{loop.world.renderer}, {1000 * self._camera_cost:.1f} ms a frame at 10 Hz"
+                             if self.var_camera.get() and not self.trial_args.pybullet_gui
+                             else "in PyBullet's window" if self.trial_args.pybullet_gui else "off"),
             })
         res = loop.map.resolution_deg
         self.map_note.configure(text=f"{self.view.title()} (grid {res:g} deg, map max "
