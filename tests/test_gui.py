@@ -286,7 +286,12 @@ def test_cli_gui_autostart_starts_a_demo_trial(xdisplay, tmp_path):
         if wid is None:
             stdout, stderr = proc.communicate(timeout=120)
             raise AssertionError(f"no window: {stderr}")
-        time.sleep(4.0)
+        # the trial has begun once its journal exists (settling the robot can take a while on
+        # a loaded machine); then let it run for a while on the wall clock
+        journal, end = out / "sub-01_task-A_run-1.journal", time.time() + 60
+        while not journal.exists() and time.time() < end and proc.poll() is None:
+            time.sleep(0.05)
+        time.sleep(2.0)
         _xdotool("key", "--window", wid, "ctrl+q")
         rc = proc.wait(30)
         stdout, stderr = proc.communicate()
