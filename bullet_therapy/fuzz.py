@@ -9,7 +9,6 @@ pass is ``python -m bullet_therapy.fuzz --cases 10000`` (see the README for the 
 from __future__ import annotations
 
 import argparse
-import contextlib
 import copy
 import io
 import json
@@ -347,38 +346,15 @@ def fuzz_arguments(cases, seed=0):
     return out
 
 
-@contextlib.contextmanager
-def _xvfb():
-    """A private X server for the replay window (its display name), or None without Xvfb."""
-    import select
-    import shutil
-    import subprocess
-
-    if shutil.which("Xvfb") is None:
-        yield None
-        return
-    proc = subprocess.Popen(["Xvfb", "-displayfd", "1", "-screen", "0", "1280x1024x24", "-nolisten", "tcp"],
-                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
-    ready, _, _ = select.select([proc.stdout], [], [], 15.0)
-    line = proc.stdout.readline().decode("ascii", "replace").strip() if ready else ""
-    try:
-        yield f":{line}" if line.isdigit() else None
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(5)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-        proc.stdout.close()
-
-
 def fuzz_files_through_commands(cases, seed=0):
     """Corrupted session files and journals through the real ``analyze``, ``export``,
     ``replay`` (in a window on a private Xvfb when there is one, closing at the end) and
     ``recover``, each in its own subprocess with a time and a memory limit."""
     rng = random.Random(seed)
     out = Outcome("file commands")
-    with tempfile.TemporaryDirectory() as tmp, _xvfb() as display:
+    from .xserver import xvfb
+
+    with tempfile.TemporaryDirectory() as tmp, xvfb("-screen", "0", "1280x1024x24") as display:
         tmp = Path(tmp)
         good = Path(_sample_session(tmp / "good.npz")).read_bytes()
         for k in range(cases):

@@ -2,9 +2,7 @@
 
 import gc
 import os
-import select
 import shutil
-import subprocess
 from pathlib import Path
 
 import pytest
@@ -22,17 +20,6 @@ settings.load_profile("noisy")
 SHOTS = Path(__file__).resolve().parent.parent / "screenshots"
 
 
-def _die_with_parent():
-    """In the Xvfb child (Linux): SIGTERM when the process that started it dies, so a test
-    run killed half-way does not leave an X server behind."""
-    try:
-        import ctypes
-        import signal
-        ctypes.CDLL(None).prctl(1, signal.SIGTERM)     # PR_SET_PDEATHSIG
-    except Exception:
-        pass
-
-
 @pytest.fixture(scope="session")
 def xdisplay():
     """A private Xvfb, DISPLAY pointing at it, until the end of the test session (not of one
@@ -48,16 +35,11 @@ def xdisplay():
         import tkinter  # noqa: F401
     except ImportError:
         pytest.skip("this Python has no tkinter")
-    proc = subprocess.Popen(["Xvfb", "-displayfd", "1", "-screen", "0", "1600x1000x24",
-                             "-nolisten", "tcp"], stdout=subprocess.PIPE,
-                            stderr=subprocess.DEVNULL, preexec_fn=_die_with_parent)
-    ready, _, _ = select.select([proc.stdout], [], [], 15.0)
-    line = proc.stdout.readline().decode("ascii", "replace").strip() if ready else ""
-    if not line.isdigit() or proc.poll() is not None:
-        proc.kill()
-        proc.wait(5)
-        pytest.skip(f"Xvfb did not start ({line or 'no display number'})")
-    display = f":{line}"
+    from bullet_therapy.xserver import start_xvfb, stop
+
+    proc, display = start_xvfb("-screen", "0", "1600x1000x24")
+    if proc is None:
+        pytest.skip(display)
     old = os.environ.get("DISPLAY")
     os.environ["DISPLAY"] = display
     SHOTS.mkdir(exist_ok=True)
@@ -66,12 +48,7 @@ def xdisplay():
         os.environ.pop("DISPLAY", None)
     else:
         os.environ["DISPLAY"] = old
-    proc.terminate()
-    try:
-        proc.wait(5)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-    proc.stdout.close()
+    stop(proc)
 
 
 @pytest.fixture(autouse=True)

@@ -4,7 +4,6 @@ the pre-flight refuses a display PyBullet could not use, in one line, before any
 
 import json
 import os
-import select
 import shutil
 import subprocess
 import sys
@@ -15,30 +14,26 @@ import numpy as np
 import pytest
 
 from bullet_therapy.session_file import read_session
+from bullet_therapy.xserver import start_xvfb, stop
 
 ROOT = Path(__file__).resolve().parents[1]
 SHOTS = ROOT / "screenshots"
 
 
 def _xvfb(*screen):
-    if shutil.which("Xvfb") is None or shutil.which("xdotool") is None or shutil.which("import") is None:
-        pytest.skip("needs Xvfb, xdotool and imagemagick (apt-get install xvfb xdotool imagemagick)")
-    proc = subprocess.Popen(["Xvfb", "-displayfd", "1", *screen, "-nolisten", "tcp"],
-                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL)
-    ready, _, _ = select.select([proc.stdout], [], [], 15.0)
-    line = proc.stdout.readline().decode().strip() if ready else ""
-    if not line.isdigit():
-        proc.kill()
-        pytest.skip("Xvfb did not start")
-    return proc, f":{line}"
+    if shutil.which("xdotool") is None or shutil.which("import") is None:
+        pytest.skip("needs xdotool and imagemagick (apt-get install xvfb xdotool imagemagick)")
+    proc, display = start_xvfb(*screen)
+    if proc is None:
+        pytest.skip(display)
+    return proc, display
 
 
 @pytest.fixture
 def gl_display():
     proc, display = _xvfb("-screen", "0", "1280x1024x24", "+extension", "GLX", "+render")
     yield display
-    proc.terminate()
-    proc.wait(5)
+    stop(proc)
 
 
 @pytest.fixture
@@ -104,9 +99,7 @@ def test_the_preflight_refuses_a_display_pybullet_cannot_use(tmp_path, tiny_task
                   "--out", str(tmp_path / "runs")], display)
         stdout, stderr = p.communicate(timeout=60)
     finally:
-        if proc is not None:
-            proc.terminate()
-            proc.wait(5)
+        stop(proc)
     assert p.returncode == 2 and stdout == ""
     lines = stderr.strip().splitlines()
     assert len(lines) == 1 and "Traceback" not in stderr, stderr
