@@ -149,3 +149,22 @@ def ctl_duration(task_path):
     from bullet_therapy.tasks import load_task
 
     return load_task(task_path).duration_s
+
+
+def test_a_trial_that_cannot_keep_real_time_logs_it_once(tmp_path, short_task, capsys):
+    """The wall clock runs on faster than the samples can be taken (a tick takes at most 20):
+    the factor below 1, sustained over 5 s, is logged once and said on stderr."""
+    clock = Clock()
+    ctl = TrialController(clock=clock)
+    ctl.open(TrialSpec(task=short_task, audio="none", out=str(tmp_path)))
+    ctl.go()
+    for _ in range(40):                   # 0.25 s of wall time a tick, at most 0.2 s of samples
+        clock.now += 0.25
+        ctl.tick()
+    kinds = [e["kind"] for e in ctl.loop.events]
+    assert kinds.count("realtime_factor_low") == 1
+    detail = next(e["detail"] for e in ctl.loop.events if e["kind"] == "realtime_factor_low")
+    factor = float(detail.split("x")[0])
+    assert 0.7 < factor < 0.85            # at most 0.2 s of samples per 0.25 s (less around a re-base)
+    assert capsys.readouterr().err.count("real time") == 1
+    ctl.close()

@@ -15,10 +15,11 @@ it shows and forwards the buttons and keys; a test drives the controller with a 
 
 from __future__ import annotations
 
+import sys
 import time
 
 from bullet_therapy.errors import NotSaved
-from bullet_therapy.trial import Trial
+from bullet_therapy.trial import RealtimeFactor, Trial
 
 from .runner import RealtimeDriver
 
@@ -72,6 +73,7 @@ class TrialController:
         self.saved = None
         self.save_error = None
         self.driver = RealtimeDriver(trial.loop, clock=self.clock, on_sample=self.on_sample)
+        self._pace = RealtimeFactor()
         self.state = "running"
         return trial
 
@@ -79,6 +81,7 @@ class TrialController:
         """Session time 0 is now: the driver's clock and the sink's (the first beep, scheduled
         at t = 0 when the trial began, plays now)."""
         self.driver.start()
+        self._wall_start = self.driver.wall0
         self.sink.start(session_t0=self.driver.wall0)
 
     def tick(self, lookahead_s=0.0):
@@ -88,6 +91,14 @@ class TrialController:
         ran = self.driver.tick(lookahead_s=lookahead_s)
         if ran:
             self.trial.show_3d()          # PyBullet's window, when it is open
+            if self.state == "running":
+                # wall time itself (the driver re-bases its clock after a stall: realtime_slip)
+                slow = self._pace.update(self.clock() - self._wall_start, self.loop.t)
+                if slow is not None:      # sustained, not one stall (that is realtime_slip)
+                    self.loop.event("realtime_factor_low", f"{slow:.2f}x over {RealtimeFactor.WINDOW_S:g} s")
+                    print(f"bullet-therapy: the trial runs at {slow:.2f}x real time (the machine or "
+                          "PyBullet's window cannot keep up); the data stays on its own clock",
+                          file=sys.stderr)
         over = self.active and (self.loop.done or self.driver.ended)
         if over:
             self.state = "ended"
