@@ -124,3 +124,23 @@ def test_a_window_that_cannot_keep_real_time_says_so_and_logs_it():
         t += 0.0 if 3.0 <= w < 3.2 else 0.1
         out.append(stall.update(w, t))
     assert all(x is None for x in out)
+
+
+def test_with_pybullet_s_window_the_3d_view_is_drawn_by_opengl(gl_display):
+    """The operator window's 3-D view (`world.camera_image`) uses PyBullet's OpenGL renderer
+    when its window gives it a context, and says so (`world.renderer`)."""
+    code = ("from bullet_therapy.world import TherapyWorld; import numpy as np; "
+            "w = TherapyWorld(gui=True); img = w.camera_image(320, 240); "
+            "print(w.renderer, img.shape, float(img.std()), int(((img[..., 0] > 180) & (img[..., 2] < 80)).sum())); "
+            "w.close()")
+    env = dict(os.environ, DISPLAY=gl_display, PYTHONPATH=str(ROOT))
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=env)
+    assert r.returncode == 0, r.stderr[-800:]
+    renderer, *rest = r.stdout.strip().splitlines()[-1].split(" ", 1)
+    assert renderer == "OpenGL"
+    std, orange = (float(x) for x in rest[0].rsplit(" ", 2)[-2:])
+    assert std > 10 and orange > 50                       # the robot is drawn, not a blank image
+    d = subprocess.run([sys.executable, "-c", "from bullet_therapy.world import TherapyWorld; "
+                        "print(TherapyWorld().renderer)"], capture_output=True, text=True, timeout=120,
+                       env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert d.stdout.strip().splitlines()[-1] == "TinyRenderer"

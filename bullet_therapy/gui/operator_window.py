@@ -244,7 +244,7 @@ class OperatorApp:
         self.var_volume = tk.DoubleVar(r, 80.0)
         self.var_out = tk.StringVar(r, str(a.out))
         self.var_cue = tk.BooleanVar(r, a.audio in ("none", "wav"))
-        self.var_camera = tk.BooleanVar(r, not a.pybullet_gui)
+        self.var_camera = tk.BooleanVar(r, True)
 
         row = 0
 
@@ -773,7 +773,7 @@ class OperatorApp:
         # Draw everything once (first layouts, the first 3-D frame) before the clock starts,
         # so that session time 0 is not already late.
         self._draw_frame()
-        if self.var_camera.get() and not args.pybullet_gui:
+        if self.var_camera.get():
             self._draw_camera()
         self.root.update_idletasks()
         # The first beep was scheduled at t = 0 when the trial began: binding session time 0
@@ -1276,7 +1276,7 @@ class OperatorApp:
             self._next_frame = max(self._next_frame + FRAME_S, t0 + FRAME_S / 2)
             self._after_heavy = ("frame", t1)
         elif d is not None and now >= self._next_camera:
-            if self.var_camera.get() and not self.trial_args.pybullet_gui:
+            if self.var_camera.get():
                 d.tick(lookahead_s=LOOKAHEAD_S + self._camera_cost + self._repaint["camera"])
                 t0 = clock()
                 self._draw_camera()
@@ -1471,8 +1471,7 @@ class OperatorApp:
                                 else f"{1000 * worst:.1f} ms max in the trial"),
                 "redraw": f"{self.frames.rate():.0f} fps, map {self.map_puts.rate():.0f}/s",
                 "3-D view": (f"{loop.world.renderer}, {1000 * self._camera_cost:.1f} ms a frame at 10 Hz"
-                             if self.var_camera.get() and not self.trial_args.pybullet_gui
-                             else "in PyBullet's window" if self.trial_args.pybullet_gui else "off"),
+                             if self.var_camera.get() else "off"),
             })
         res = loop.map.resolution_deg
         self.map_note.configure(text=f"{self.view.title()} (grid {res:g} deg, map max "
