@@ -91,6 +91,11 @@ def _trial_options(p):
                         "and a 24-bit visual)")
     g.add_argument("--pybullet-panels", action="store_true",
                    help="with --pybullet-gui: show the window's own side panels too")
+    g.add_argument("--renderer", default="auto", choices=("auto", "egl", "tiny"),
+                   help="what draws the operator window's 3-D view: egl (PyBullet's OpenGL renderer in an "
+                        "EGL context, no window needed), tiny (TinyRenderer, on the CPU), or auto (EGL on a "
+                        "hardware GL, else TinyRenderer, which is faster than a software GL). With "
+                        "--pybullet-gui its window's OpenGL draws it. Default: auto")
     g.add_argument("--discomfort-stop", type=_level, default=None, metavar="LEVEL",
                    help="hold the robot when the input stays at or above LEVEL (0-1) for 0.5 s")
     g.add_argument("--hold-timeout", type=_positive_float, default=5.0, metavar="S",
@@ -187,6 +192,8 @@ def spec_from_args(args):
                      seed=args.seed, input=args.input, audio=args.audio, t_s=args.t_s,
                      duration_s=args.duration, realtime=args.realtime, pybullet_gui=args.pybullet_gui,
                      pybullet_panels=args.pybullet_panels,
+                     # a headless trial draws no 3-D view
+                     renderer=args.renderer if args.command == "gui" else "tiny",
                      discomfort_stop=args.discomfort_stop,
                      # in the GUI the operator decides how long a hold may last
                      hold_timeout_s=args.hold_timeout if args.command == "trial" else None,

@@ -225,7 +225,7 @@ _WORDS = ["gui", "trial", "study", "analyze", "replay", "recover", "calibrate", 
           "--headless", "--task", "--input", "--audio", "--side", "--participant", "--run", "--seed",
           "--duration", "--t-s", "--realtime", "--discomfort-stop", "--hold-timeout", "--rom",
           "--out", "--participants", "--repetitions", "--tasks", "--jobs", "--csv", "--autostart",
-          "--delay-source", "--fig4", "--speed",
+          "--delay-source", "--fig4", "--speed", "--renderer", "egl", "tiny", "--pybullet-panels",
           "A", "free", "fam", "nope.json", "sim", "keyboard", "serial:", "serial:auto", "left",
           "middle", "0", "-1", "1", "0.5", "1e9", "nan", "x", "SE<=110", "SE<<3", "", "--", "-h",
           "@TINY", "@OUT", "@SESSION", "@JOURNAL", "@DIR", "日本", "a b"]

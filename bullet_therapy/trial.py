@@ -62,6 +62,9 @@ SILENT_START_S = 5.0
 #: PyBullet's window shows the elbow's trail and the discomfort this often (session time).
 SHOW_EVERY_S = 0.1
 AUDIO_CHOICES = ("auto",) + LIVE_AUDIO + ("wav", "none")
+#: What draws the operator window's 3-D view (`bullet_therapy.world.RENDERERS`, named here
+#: without importing PyBullet).
+RENDERERS = ("tiny", "auto", "egl")
 
 
 @dataclass(frozen=True)
@@ -85,6 +88,7 @@ class TrialSpec:
     realtime: bool = False
     pybullet_gui: bool = False
     pybullet_panels: bool = False
+    renderer: str = "tiny"
     discomfort_stop: float | None = None
     hold_timeout_s: float | None = 5.0
     rom: str | None = None
@@ -113,6 +117,8 @@ class TrialSpec:
         if self.run is not None and not (isinstance(self.run, int) and not isinstance(self.run, bool)
                                          and self.run >= 1):
             raise UsageError(f"run: expected a whole number >= 1 or None, got {self.run!r}")
+        if self.renderer not in RENDERERS:
+            raise UsageError(f"--renderer: expected one of {', '.join(RENDERERS)}, got {self.renderer!r}")
         if self.audio not in AUDIO_CHOICES:
             raise UsageError(f"audio: expected one of {', '.join(AUDIO_CHOICES)}, got {self.audio!r}")
         try:
@@ -226,7 +232,7 @@ class Trial:
             # restarts for its posture before settling (which re-solves it from the checked
             # path), so it is fixed, and a new world for the same set-up is quick.
             world = TherapyWorld(side=spec.side, gui=spec.pybullet_gui, seed=0,
-                                 panels=spec.pybullet_panels)
+                                 panels=spec.pybullet_panels, renderer=spec.renderer)
             opened.append(world)
             loop = TrialLoop(task, world, source, config, audio=sink, recorder=JournalRecorder(out))
         except BaseException:

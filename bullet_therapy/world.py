@@ -48,6 +48,9 @@ class _Silenced:
     (its build banner at import, solver messages) straight to them, and the CLI's stdout
     must stay clean."""
 
+    def __init__(self, to=None):
+        self._to = to
+
     def __enter__(self):
         try:
             self._libc = ctypes.CDLL(None)
@@ -60,7 +63,7 @@ class _Silenced:
                 pass
         self._saved = [os.dup(1), os.dup(2)]
         self._devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(self._devnull, 1)
+        os.dup2(self._devnull if self._to is None else self._to, 1)
         os.dup2(self._devnull, 2)
         return self
 
@@ -95,6 +98,58 @@ def _move_c_stdout_to_stderr():
 
 with _Silenced():
     import pybullet as p  # noqa: E402
+
+RENDERERS = ("tiny", "auto", "egl")
+SOFTWARE_GL = ("llvmpipe", "softpipe", "swrast", "software")
+
+
+_EGL_GL = {}
+
+
+def _egl_plugin(cid):
+    """Load PyBullet's EGL renderer plugin into client ``cid``: (plugin id or -1, the GL
+    renderer's name it printed on stdout)."""
+    import pkgutil
+    import tempfile as _tf
+
+    loader = pkgutil.get_loader("eglRenderer")
+    if loader is None:
+        return -1, ""
+    with _tf.TemporaryFile() as said:
+        with _Silenced(to=said.fileno()):
+            plugin = p.loadPlugin(loader.get_filename(), "_eglRendererPlugin", physicsClientId=cid)
+        said.seek(0)
+        text = said.read().decode("utf-8", "replace")
+    gl = next((line.split("=", 1)[1].strip() for line in text.splitlines()
+               if line.startswith("GL_RENDERER=")), "unknown GL")
+    return plugin, gl
+
+
+def _load_egl(cid, keep_software=False):
+    """Give DIRECT client ``cid`` an EGL OpenGL context, before any body is loaded (the plugin
+    draws only what is loaded after it). Returns the GL renderer's name when it did, else None:
+    no EGL here, or a software GL and not ``keep_software`` (on 2 cores Mesa's llvmpipe draws
+    our scene in ~15-25 ms, TinyRenderer in ~6 ms).
+
+    Whether the GL is a software one is asked once per process in a throwaway client: an
+    unloaded plugin leaves its client drawing black."""
+    if not keep_software:
+        if "gl" not in _EGL_GL:
+            with _Silenced():
+                probe = p.connect(p.DIRECT)
+            try:
+                _EGL_GL["gl"] = _egl_plugin(probe)[1] if probe >= 0 else ""
+                if _EGL_GL["gl"] == "unknown GL":
+                    _EGL_GL["gl"] = ""
+            finally:
+                with _Silenced():
+                    p.disconnect(physicsClientId=probe)
+        gl = _EGL_GL["gl"]
+        if not gl or any(w in gl.lower() for w in SOFTWARE_GL):
+            return None
+    plugin, gl = _egl_plugin(cid)
+    return gl if plugin >= 0 else None
+
 
 __all__ = ["TherapyWorld", "Placement", "UnreachableError", "HumanArm", "ControllerParams",
            "human_urdf_text", "write_human_urdfs", "assets_dir", "MODES"]
@@ -362,7 +417,7 @@ class TherapyWorld:
 
     def __init__(self, side="left", placement=None, tie=BraceTie(), upper_arm_m=UPPER_ARM_M,
                  gui=False, seed=0, human=None, controller=None, start_deg=(0.0, 0.0, 90.0), panels=False,
-                 profile=False, solver="dantzig", solver_iterations=10):
+                 profile=False, solver="dantzig", solver_iterations=10, renderer="tiny"):
         if side not in ("left", "right"):
             raise ValueError(f"side: expected 'left' or 'right', got {side!r}")
         self.side = side
@@ -387,6 +442,9 @@ class TherapyWorld:
         if self.cid < 0:
             raise RuntimeError("could not start PyBullet (no display for the GUI?)")
         c = self.cid
+        if renderer not in RENDERERS:
+            raise ValueError(f"renderer: expected one of {', '.join(RENDERERS)}, got {renderer!r}")
+        self._gl = None if gui or renderer == "tiny" else _load_egl(c, keep_software=renderer == "egl")
         p.setTimeStep(DT, physicsClientId=c)
         p.setGravity(0, 0, -9.81, physicsClientId=c)
         # The brace's fixed constraint is most of the physics' cost. The MLCP (Dantzig)
@@ -1067,32 +1125,41 @@ class TherapyWorld:
 
     @property
     def renderer(self):
-        """What draws `camera_image`: PyBullet's OpenGL renderer where this world has an OpenGL
-        context (its own window), TinyRenderer (the CPU) otherwise."""
-        return "OpenGL" if self.gui else "TinyRenderer"
+        """What draws `camera_image`: PyBullet's OpenGL renderer in its own window's context,
+        or in an EGL context without a window (``renderer="auto"`` on a hardware GL, or
+        ``"egl"``), else TinyRenderer on the CPU."""
+        if self.gui:
+            return "OpenGL (PyBullet's window)"
+        if self._gl:
+            return f"OpenGL (EGL, {self._gl.split(' (')[0]})"
+        return "TinyRenderer"
 
     def camera_image(self, width=320, height=240, distance=1.9, yaw=150.0, pitch=-20.0):
         """A small RGB view of the robot and the person, ``(height, width, 3)`` uint8.
 
-        Rendered by `renderer`: TinyRenderer on the CPU works in DIRECT mode with no display
-        (about 4 ms at 320 x 240); with PyBullet's window open its OpenGL context draws it.
-        From the viewpoint of PyBullet's own window (a therapist standing in front of the
-        person and the robot). The GUI calls it at about 10 Hz."""
+        Drawn by `renderer`. Measured at 320 x 240 on 2 cores (bench/bench_pybullet_window.py):
+        TinyRenderer ~6 ms, EGL on Mesa's llvmpipe ~15-25 ms, hence "auto" keeps EGL only on a
+        hardware GL. From the viewpoint of PyBullet's own window (a therapist standing in front
+        of the person and the robot). The GUI calls it at about 10 Hz."""
         target = list(self.placement.p * 0.5)
         view = p.computeViewMatrixFromYawPitchRoll(target, distance, yaw, pitch, 0.0, 2)
         proj = p.computeProjectionMatrixFOV(50.0, width / height, 0.05, 10.0)
-        renderer = p.ER_BULLET_HARDWARE_OPENGL if self.gui else p.ER_TINY_RENDERER
-        _, _, rgba, _, _ = p.getCameraImage(int(width), int(height), view, proj,
-                                            renderer=renderer,
-                                            flags=p.ER_NO_SEGMENTATION_MASK,
-                                            physicsClientId=self.cid)
+        hardware = self.gui or self._gl is not None
+        args = dict(renderer=p.ER_BULLET_HARDWARE_OPENGL if hardware else p.ER_TINY_RENDERER,
+                    flags=p.ER_NO_SEGMENTATION_MASK, physicsClientId=self.cid)
+        if self._gl is not None:
+            with _Silenced():               # the EGL plugin names its GL vendor on stdout
+                _, _, rgba, _, _ = p.getCameraImage(int(width), int(height), view, proj, **args)
+        else:
+            _, _, rgba, _, _ = p.getCameraImage(int(width), int(height), view, proj, **args)
         rgba = np.asarray(rgba, dtype=np.uint8).reshape(int(height), int(width), 4)
         return np.ascontiguousarray(rgba[:, :, :3])
 
     def close(self):
         if not self._closed:
             try:
-                p.disconnect(physicsClientId=self.cid)
+                with _Silenced():           # the EGL plugin says goodbye on stdout
+                    p.disconnect(physicsClientId=self.cid)
             except p.error:  # pragma: no cover
                 pass
             if self._tmpdir is not None:

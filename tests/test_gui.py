@@ -387,3 +387,26 @@ def test_replay_grows_the_map_back_to_the_files_map(xdisplay, tmp_path, short_ta
     np.testing.assert_allclose(w.replay.map.values, s.map, atol=1e-12)
     assert half is not None and half.max() < s.map.max() + 1e-12 and np.any(half < s.map - 1e-6)
     w.quit()
+
+
+def test_the_3d_view_drawn_by_egl_says_so_in_the_timing_panel(xdisplay, tmp_path, short_task):
+    """``gui --renderer egl``: the operator's 3-D view is PyBullet's OpenGL renderer in an EGL
+    context (no PyBullet window), the robot is drawn in it, and the timing panel names it."""
+    app = _app(tmp_path, "--task", short_task, "--input", "sim", "--autostart", "--audio", "none",
+               "--renderer", "egl")
+    try:
+        assert app.pump(10, until=lambda: app.state == "running"), app.last_error
+        assert app.loop.world.renderer.startswith("OpenGL (EGL, ")
+        app.pump(1.0)
+        assert app.panel_timing.get("3-D view").startswith("OpenGL (EGL, ")
+        photo = app._camera_photo
+        data = app.root.tk.call(photo.name, "data", "-format", "ppm")
+        data = data.encode("latin-1") if isinstance(data, str) else data
+        img = np.frombuffer(data.split(b"\n", 3)[3], np.uint8)[: photo.width() * photo.height() * 3]
+        img = img.reshape(photo.height(), photo.width(), 3).astype(int)
+        r, g, b = img[..., 0], img[..., 1], img[..., 2]
+        assert ((r > 90) & (r > 1.4 * g) & (r > 2 * b)).sum() > 500    # the robot's orange
+        app.quit()
+    finally:
+        if not app.closed:
+            app._destroy()

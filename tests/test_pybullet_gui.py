@@ -126,21 +126,61 @@ def test_a_window_that_cannot_keep_real_time_says_so_and_logs_it():
     assert all(x is None for x in out)
 
 
-def test_with_pybullet_s_window_the_3d_view_is_drawn_by_opengl(gl_display):
+def _orange(img):
+    """The robot's orange pixels (by hue, so that both renderers' shading counts): count and
+    centroid (x, y)."""
+    r, g, b = (img[..., k].astype(int) for k in range(3))
+    ys, xs = np.nonzero((r > 90) & (r > 1.4 * g) & (r > 2 * b))
+    return len(xs), (xs.mean() if len(xs) else np.nan, ys.mean() if len(ys) else np.nan)
+
+
+def _render_in_subprocess(tmp_path, name, world_args, env):
+    """Render `world.camera_image` in a fresh process; its renderer's name, the picture, and
+    what the process printed on stdout."""
+    out = tmp_path / f"{name}.npy"
+    code = ("from bullet_therapy.world import TherapyWorld; import numpy as np; "
+            f"w = TherapyWorld({world_args}); img = w.camera_image(320, 240); "
+            f"np.save({str(out)!r}, img); print(w.renderer); w.close()")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                       env=dict(env, PYTHONPATH=str(ROOT)))
+    assert r.returncode == 0, r.stderr[-800:]
+    return r.stdout.strip().splitlines()[-1], np.load(out), r.stdout
+
+
+def test_with_pybullet_s_window_the_3d_view_is_drawn_by_opengl(gl_display, tmp_path):
     """The operator window's 3-D view (`world.camera_image`) uses PyBullet's OpenGL renderer
     when its window gives it a context, and says so (`world.renderer`)."""
-    code = ("from bullet_therapy.world import TherapyWorld; import numpy as np; "
-            "w = TherapyWorld(gui=True); img = w.camera_image(320, 240); "
-            "print(w.renderer, img.shape, float(img.std()), int(((img[..., 0] > 180) & (img[..., 2] < 80)).sum())); "
-            "w.close()")
-    env = dict(os.environ, DISPLAY=gl_display, PYTHONPATH=str(ROOT))
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=env)
-    assert r.returncode == 0, r.stderr[-800:]
-    renderer, *rest = r.stdout.strip().splitlines()[-1].split(" ", 1)
-    assert renderer == "OpenGL"
-    std, orange = (float(x) for x in rest[0].rsplit(" ", 2)[-2:])
-    assert std > 10 and orange > 50                       # the robot is drawn, not a blank image
-    d = subprocess.run([sys.executable, "-c", "from bullet_therapy.world import TherapyWorld; "
-                        "print(TherapyWorld().renderer)"], capture_output=True, text=True, timeout=120,
-                       env=dict(os.environ, PYTHONPATH=str(ROOT)))
-    assert d.stdout.strip().splitlines()[-1] == "TinyRenderer"
+    renderer, img, _ = _render_in_subprocess(tmp_path, "window", "gui=True",
+                                             dict(os.environ, DISPLAY=gl_display))
+    assert renderer == "OpenGL (PyBullet's window)"
+    n, _ = _orange(img)
+    assert img.std() > 10 and n > 50                       # the robot is drawn, not a blank image
+    no_display = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
+    renderer, _, _ = _render_in_subprocess(tmp_path, "plain", "", no_display)
+    assert renderer == "TinyRenderer"
+
+
+def test_egl_draws_the_3d_view_without_any_window_where_tinyrenderer_does(tmp_path):
+    """With no display at all, PyBullet's OpenGL renderer runs in an EGL context: the robot is
+    drawn where TinyRenderer (the independent CPU renderer) draws it, and stdout stays clean
+    (the plugin names its GL there). "auto" keeps EGL only on a hardware GL."""
+    env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
+    egl, img_egl, said = _render_in_subprocess(tmp_path, "egl", "renderer='egl'", env)
+    assert egl.startswith("OpenGL (EGL, "), egl
+    assert said.strip() == egl                              # nothing else reached stdout
+    tiny, img_tiny, _ = _render_in_subprocess(tmp_path, "tiny", "renderer='tiny'", env)
+    assert tiny == "TinyRenderer"
+    n_egl, c_egl = _orange(img_egl)
+    n_tiny, c_tiny = _orange(img_tiny)
+    assert n_egl > 500 and n_tiny > 500
+    assert 0.8 < n_egl / n_tiny < 1.25                      # the same robot, the same size
+    assert np.hypot(c_egl[0] - c_tiny[0], c_egl[1] - c_tiny[1]) < 4   # in the same place (px)
+    auto, _, _ = _render_in_subprocess(tmp_path, "auto", "renderer='auto'", env)
+    software = any(w in egl.lower() for w in ("llvmpipe", "softpipe", "swrast", "software"))
+    assert auto == ("TinyRenderer" if software else egl)
+
+
+def test_the_renderer_choices_are_the_worlds():
+    from bullet_therapy import trial, world
+
+    assert trial.RENDERERS == world.RENDERERS

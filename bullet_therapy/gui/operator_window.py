@@ -673,6 +673,8 @@ class OperatorApp:
         opts["volume"] = self.var_volume.get() / 100.0
         # the GUI's operator decides about a long discomfort hold (no timeout)
         opts["hold_timeout_s"] = None
+        if not self.var_camera.get():
+            opts["renderer"] = "tiny"        # nothing to draw: no GL context to open
         opts.update(overrides or {})
         return self.args.replace(**opts)
 
