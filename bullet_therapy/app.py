@@ -55,8 +55,16 @@ def run_trial(spec):
         ending = f"  interrupted: {trial.interrupted}"
     elif loop.ended:
         ending = f"  ended: {loop.ended}"
-    print(f"{path}  duration {sim_s:.1f} s  intensity_score {float(arrays['intensity_score']):.3f}  "
-          f"map_score {float(arrays['map_score']):.3f}  map_score_layer {float(arrays['map_score_layer']):.3f}  "
+    recovery = saved.metadata.get("recovery")
+    if recovery:
+        # a simulated patient does not follow the task's reference: the figure of merit is
+        # how close the map comes to what they felt
+        scores = (f"recovery_error {recovery['error']:.3f}  recovery_floor {recovery['floor']:.3f}  "
+                  f"patient {saved.metadata['patient']['name']}")
+    else:
+        scores = (f"intensity_score {float(arrays['intensity_score']):.3f}  map_score "
+                  f"{float(arrays['map_score']):.3f}  map_score_layer {float(arrays['map_score_layer']):.3f}")
+    print(f"{path}  duration {sim_s:.1f} s  {scores}  "
           f"real-time factor {sim_s / max(trial.wall_s, 1e-9):.1f}x{ending}")
     if saved.note:
         print(f"bullet-therapy: {saved.note}", file=sys.stderr)

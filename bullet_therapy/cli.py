@@ -45,6 +45,19 @@ _positive_int = _number(int, lambda v: v >= 1, "a whole number >= 1")
 _level = _number(float, lambda v: 0 < v <= 1, "a level in (0, 1]")
 
 
+def _gh_offset(text):
+    parts = text.split(",")
+    try:
+        v = tuple(float(x) for x in parts)
+    except ValueError:
+        v = ()
+    import math
+
+    if len(v) != 3 or not all(math.isfinite(x) for x in v):
+        raise argparse.ArgumentTypeError(f"expected three numbers A,S,L in mm (e.g. 10,-5,0), got {text!r}")
+    return v
+
+
 def _input_source(text):
     if text in ("keyboard", "slider", "sim") or (text.startswith("serial:") and len(text) > 7):
         return text
@@ -96,6 +109,16 @@ def _trial_options(p):
                         "EGL context, no window needed), tiny (TinyRenderer, on the CPU), or auto (EGL on a "
                         "hardware GL, else TinyRenderer, which is faster than a software GL). With "
                         "--pybullet-gui its window's OpenGL draws it. Default: auto")
+    g.add_argument("--patient", default=None, metavar="FILE",
+                   help="a simulated patient (JSON; format in docs/patient_format.md) who feels a latent "
+                        "discomfort field and presses it: no beeps (--audio none by default); not with a "
+                        "human input")
+    g.add_argument("--gh-offset-mm", type=_gh_offset, default=None, metavar="A,S,L",
+                   help="simulation: the person's true GH centre displaced anterior, superior, lateral (mm) "
+                        "from where the robot assumes it (overrides a patient file's)")
+    g.add_argument("--calibrate-shoulder", action="store_true",
+                   help="before the task, move the arm about the start pose and fit the GH centre "
+                        "(functional joint-centre method); the fitted centre is then used everywhere")
     g.add_argument("--discomfort-stop", type=_level, default=None, metavar="LEVEL",
                    help="hold the robot when the input stays at or above LEVEL (0-1) for 0.5 s")
     g.add_argument("--hold-timeout", type=_positive_float, default=5.0, metavar="S",
@@ -197,7 +220,9 @@ def spec_from_args(args):
                      discomfort_stop=args.discomfort_stop,
                      # in the GUI the operator decides how long a hold may last
                      hold_timeout_s=args.hold_timeout if args.command == "trial" else None,
-                     rom=args.rom, out=args.out, operator=args.operator, notes=args.notes)
+                     rom=args.rom, out=args.out, operator=args.operator, notes=args.notes,
+                     patient=args.patient, gh_offset_mm=args.gh_offset_mm,
+                     calibrate_shoulder=args.calibrate_shoulder)
 
 
 def _cmd_gui(args):

@@ -5,6 +5,9 @@ An input source is any object with
 - ``name``: what ``--input`` called it (``sim``, ``keyboard``, ``slider``, ``serial:PORT``);
 - ``observe(t, i_ref, new_onsets)``: called every sample with what the participant is being
   played (only a simulated participant listens);
+- ``feel(t, alpha_true, level) -> float``: what the person feels now, given their true
+  shoulder state and, in a familiarisation, the level presented (NaN for anyone but a
+  simulated patient, who presses from it; the loop logs it as ``felt_intensity``);
 - ``read(t) -> float``: the intensity in [0, 1] now, or NaN while the device is faulted (a
   faulted input draws nothing into the map, and the sample is logged as NaN);
 - ``healthy -> bool``: False while faulted;
@@ -32,6 +35,9 @@ class InputSource:
     def observe(self, t, i_ref, new_onsets):
         pass
 
+    def feel(self, t, alpha_true, level):
+        return float("nan")
+
     def read(self, t):
         raise NotImplementedError  # every source says what its intensity is
 
@@ -57,3 +63,27 @@ class SimInput(InputSource):
     def read(self, t):
         heard, self._heard = self._heard, []
         return self.participant.step(t, heard)
+
+
+class PatientInput(InputSource):
+    """A simulated patient behind the input interface (``--patient FILE``): they feel their
+    latent field at their true shoulder state (in a familiarisation, the level presented as
+    felt discomfort) and press it (`bullet_therapy.patient.SimulatedPatient`); no beeps."""
+
+    name = "sim"
+
+    def __init__(self, patient, seed=0):
+        from .patient import SimulatedPatient
+
+        self.patient = patient
+        self._sim = SimulatedPatient(patient, seed=seed)
+        self._t = 0.0
+        self._felt = 0.0
+
+    def feel(self, t, alpha_true, level):
+        self._t = t
+        self._felt = float(level) if level == level else float(self.patient.felt(alpha_true))
+        return self._felt
+
+    def read(self, t):
+        return self._sim.step(t, self._felt)

@@ -172,7 +172,12 @@ def recover(path, out=None):
         task = Task.from_dict(task_def, source=meta0.get("task_source", str(path)))
     except (KeyError, TypeError, ValueError, AttributeError, TaskError) as e:
         raise JournalError(f"{path}: damaged header ({type(e).__name__}: {e})") from None
-    if n_cols != sum(SAMPLE_COLUMNS.values()) or samples.shape[1:] != (n_cols,):
+    full = sum(SAMPLE_COLUMNS.values())
+    if n_cols == full - 1 and samples.shape[1:] == (n_cols,):
+        # a journal written before felt_intensity was logged: nobody felt anything
+        samples = np.column_stack([samples, np.full(len(samples), np.nan)])
+        n_cols = full
+    if n_cols != full or samples.shape[1:] != (n_cols,):
         raise JournalError(f"{path}: header: n_columns {n_cols}, but a sample has "
                            f"{sum(SAMPLE_COLUMNS.values())} values")
     columns, col = {}, 0

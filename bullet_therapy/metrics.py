@@ -98,6 +98,27 @@ CROSSING_MARGIN_DEG = 12.0
 MISSED_PEAK = 0.05
 
 
+def recovery_region(alpha_true_deg, felt_intensity, resolution_deg=4.0, widths_deg=WIDTHS_DEG,
+                    threshold=SUPPORT_THRESHOLD):
+    """The cells a recovery error is taken over (DESIGN.md section 5): where the map of an
+    ideal patient, pressing exactly ``felt_intensity`` with no delay and drawn at the true
+    state ``alpha_true_deg`` (eqs. 2-4), exceeds ``threshold``. Returns ``(region (bool grid),
+    ideal map values)``; fixed from the raw trial, shared by every corrected copy of it."""
+    ideal = DiscomfortMap.from_samples(alpha_true_deg, felt_intensity, resolution_deg, widths_deg).values
+    return ideal > threshold, ideal
+
+
+def recovery_error(drawn, true_map, region):
+    """RMSE between a drawn map and the patient's latent field ``true_map`` over ``region``
+    (`recovery_region`); NaN for an empty region. The floor is the ideal map's own error:
+    ``recovery_error(ideal, true_map, region)``, above 0 because eq. 3 draws clouds of fixed
+    widths that a broad or narrow field does not have."""
+    region = np.asarray(region, dtype=bool)
+    if not region.any():
+        return float("nan")
+    return _rmse(np.asarray(drawn, dtype=float)[region], np.asarray(true_map, dtype=float)[region])
+
+
 def arc_length(alpha_deg):
     """Arc length (deg) of a path in the PE-SE plane, from its first sample; NaN rows add
     nothing (the path is taken as straight across them)."""

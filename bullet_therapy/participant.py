@@ -45,7 +45,7 @@ import numpy as np
 
 from .beeps import BEEP_S, BeepScheduler
 
-__all__ = ["SILENT_CYCLE_S", "ParticipantModel", "Population", "Cohort", "SimulatedParticipant",
+__all__ = ["SILENT_CYCLE_S", "ParticipantModel", "Population", "Cohort", "SimulatedParticipant", "Thumb",
            "respond", "participant_seed", "trial_seed"]
 
 #: Onset-to-onset interval at zero intensity: tau_0 + tau_b(0) = 1.6 s.
@@ -221,9 +221,7 @@ class SimulatedParticipant:
         self._last_level = None
         self._heard = deque()       # (onset, heard interval, level to act on), not yet acted on
         self._known = None          # the latest of them that is older than the reaction time
-        self._press = 0.0
-        self._noise = 0.0
-        self._t = None
+        self._motor = Thumb(m.motor_tau_s, m.noise_sd, m.noise_tau_s, m.release_level, self._rng)
 
     def _hear(self, onset):
         m = self.model
@@ -259,21 +257,39 @@ class SimulatedParticipant:
     def step(self, t, new_onsets=()):
         """Advance to time t (s), having heard the beeps that started at ``new_onsets``;
         returns the intensity in [0, 1] the participant presses now."""
-        m = self.model
         for onset in new_onsets:
             self._hear(float(onset))
-        goal = self.gain * self.target(t)
+        return self._motor.press(t, self.gain * self.target(t))
+
+
+class Thumb:
+    """Step 5 of the module docstring: the thumb on a spring-return button, shared by the
+    participant and the simulated patient. `press` follows a goal level through a first-order
+    lag of ``motor_tau_s``, adds slow Ornstein-Uhlenbeck noise of sd ``noise_sd`` while
+    pressing, and springs back to exactly 0 below ``release_level``. ``rng`` is the caller's
+    Generator (one stream per person, in the order they use it)."""
+
+    def __init__(self, motor_tau_s, noise_sd, noise_tau_s, release_level, rng):
+        self.motor_tau_s, self.noise_sd = float(motor_tau_s), float(noise_sd)
+        self.noise_tau_s, self.release_level = float(noise_tau_s), float(release_level)
+        self._rng = rng
+        self._press = 0.0
+        self._noise = 0.0
+        self._t = None
+
+    def press(self, t, goal):
+        """The level pressed at time t (s) aiming at ``goal``."""
         dt = 0.0 if self._t is None else max(t - self._t, 0.0)
         self._t = t
         if dt > 0:
-            a = 1.0 - math.exp(-dt / m.motor_tau_s) if m.motor_tau_s > 0 else 1.0
+            a = 1.0 - math.exp(-dt / self.motor_tau_s) if self.motor_tau_s > 0 else 1.0
             self._press += a * (goal - self._press)
-            if m.noise_sd > 0:
-                # Ornstein-Uhlenbeck noise: slow drift of the thumb, stationary sd = noise_sd.
-                rho = math.exp(-dt / m.noise_tau_s) if m.noise_tau_s > 0 else 0.0
-                self._noise = rho * self._noise + math.sqrt(1 - rho * rho) * m.noise_sd * self._rng.standard_normal()
-        level = self._press + (self._noise if goal >= m.release_level else 0.0)
-        if level < m.release_level:
+            if self.noise_sd > 0:
+                rho = math.exp(-dt / self.noise_tau_s) if self.noise_tau_s > 0 else 0.0
+                self._noise = (rho * self._noise
+                               + math.sqrt(1 - rho * rho) * self.noise_sd * self._rng.standard_normal())
+        level = self._press + (self._noise if goal >= self.release_level else 0.0)
+        if level < self.release_level:
             return 0.0
         return min(level, 1.0)
 

@@ -26,7 +26,7 @@ from .beeps import BeepScheduler
 from .discomfort_map import DiscomfortMap
 from .safety import DiscomfortHold, InputWatchdog, LimitMonitor, Limits
 from .metrics import (SUPPORT_THRESHOLD, familiarisation_summary, intensity_score, map_score,
-                      map_score_layer)
+                      map_score_layer, recovery_error, recovery_region)
 from .reachability import UnreachableError
 from .tasks import trilinear
 
@@ -268,6 +268,7 @@ class TrialLoop:
         if self.audio is not None and (onsets or self.beeps.next_onset is not None):
             self.audio.schedule(onsets, self.beeps.next_onset)
         self.source.observe(t, i_ref, onsets)
+        felt = self.source.feel(t, alpha_true, i_ref if fam is not None else math.nan)
         i = self.source.read(t)
         for kind, detail in self.source.poll_events():
             self.event(kind, detail)
@@ -276,7 +277,8 @@ class TrialLoop:
             self.map.update(alpha_hat, i)
             self._last_input = i
         self._log.append(t=t, alpha_hat_deg=alpha_hat, alpha_true_deg=alpha_true,
-                         alpha_ref_deg=alpha_ref, intensity=i, reference_intensity=i_ref)
+                         alpha_ref_deg=alpha_ref, intensity=i, reference_intensity=i_ref,
+                         felt_intensity=felt)
         self.last = {"t": t, "alpha_hat": alpha_hat, "alpha_true": alpha_true,
                      "alpha_ref": alpha_ref, "intensity": i, "reference_intensity": i_ref}
         self.k += 1
@@ -345,7 +347,9 @@ class TrialLoop:
             "support_threshold": cfg.support_threshold, "delay_compensation_s": 0.0,
             "gain_compensation": 1.0, "gh_center_m": _plain(getattr(self.world, "gh_center_m", None)),
             "gh_calibration": None, "gh_offset_mm": _plain(getattr(self.world, "gh_offset_mm", None)),
-            "task_sha256": self.task.sha256, "patient": None,
+            "task_sha256": self.task.sha256,
+            "patient": (self.source.patient.to_dict() if getattr(self.source, "patient", None) is not None
+                        else None),
             "version": __version__, "started_at": self.started_at or "",
             "events": list(self.events),
             "mode": cfg.mode, "resolution_deg": cfg.resolution_deg,
@@ -371,7 +375,7 @@ def _plain(v):
 
 #: The logged quantities of one sample, in the order a journal stores them.
 SAMPLE_COLUMNS = {"t": 1, "alpha_hat_deg": 3, "alpha_true_deg": 3, "alpha_ref_deg": 3,
-                  "intensity": 1, "reference_intensity": 1}
+                  "intensity": 1, "reference_intensity": 1, "felt_intensity": 1}
 
 
 def assemble_session(task, metadata, columns, onsets, map_values=None, reference_values=None):
@@ -388,11 +392,11 @@ def assemble_session(task, metadata, columns, onsets, map_values=None, reference
     if reference_values is None:
         reference_values = task.reference_map(resolution, widths).values
     ar, pe, se = DiscomfortMap(resolution, widths).axes
-    n = len(columns["t"])
+    columns = dict(columns)
+    columns.setdefault("felt_intensity", np.full(len(columns["t"]), np.nan))
     arrays = {"ar_deg": ar, "pe_deg": pe, "se_deg": se, "map": map_values,
               "reference_map": reference_values, **columns,
               "true_discomfort_map": np.full(np.shape(map_values), np.nan),
-              "felt_intensity": np.full(n, np.nan),
               "beep_onsets": np.asarray(onsets, dtype=float)}
     ref_i, i = columns["reference_intensity"], columns["intensity"]
     fam = task.familiarisation
@@ -406,8 +410,28 @@ def assemble_session(task, metadata, columns, onsets, map_values=None, reference
         map_score_layer(map_values, reference_values, ar, metadata["support_threshold"])
         if task.has_reference else np.nan)
     metadata = dict(metadata)
+    if metadata.get("patient"):
+        from .patient import Patient
+
+        patient = Patient.from_dict(metadata["patient"], source="metadata.patient")
+        arrays["true_discomfort_map"] = patient.field_on_grid((ar, pe, se))
+        metadata["recovery"] = recovery_summary(
+            map_values, arrays["true_discomfort_map"], columns["alpha_true_deg"], columns["felt_intensity"],
+            resolution, widths, metadata["support_threshold"])
     if fam is not None:
         metadata["familiarisation"] = {
             "explore_s": fam.explore_s, "level_s": fam.level_s,
             **familiarisation_summary(columns["t"], ref_i, i, fam.explore_s, fam.level_s, fam.levels)}
     return arrays, metadata
+
+
+def recovery_summary(map_values, true_map, alpha_true_deg, felt_intensity, resolution_deg, widths_deg,
+                     threshold, region=None):
+    """A patient trial's recovery figures (DESIGN.md section 5) for its metadata: the error of
+    its map against the latent field, the floor (an ideal patient's own error), and the
+    region's size, over ``region`` (default: the one this trial's ideal map gives)."""
+    own_region, ideal = recovery_region(alpha_true_deg, felt_intensity, resolution_deg, widths_deg, threshold)
+    region = own_region if region is None else region
+    return {"error": recovery_error(map_values, true_map, region),
+            "floor": recovery_error(ideal, true_map, region),
+            "region_cells": int(np.count_nonzero(region))}

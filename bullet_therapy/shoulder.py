@@ -239,3 +239,17 @@ class BraceTie:
         R_ee = np.asarray(R_elbow, dtype=float) @ self.ee_R_elbow.T
         p_ee = np.asarray(p_elbow, dtype=float) - R_ee @ np.asarray(self.offset_m, dtype=float)
         return p_ee, R_ee
+
+
+def asl_to_shoulder_frame(asl, side="left"):
+    """A displacement given as (anterior, superior, lateral) in the shoulder frame's axes
+    (x anterior, y superior, z to the subject's right): lateral is -z for the left arm."""
+    _check_side(side)
+    a = np.array(asl, dtype=float)
+    a[..., 2] *= -1.0 if side == "left" else 1.0
+    return a
+
+
+def shoulder_frame_to_asl(xyz, side="left"):
+    """The inverse of `asl_to_shoulder_frame`."""
+    return asl_to_shoulder_frame(xyz, side)

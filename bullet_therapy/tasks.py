@@ -105,6 +105,58 @@ class Cloud:
         return d
 
 
+def clouds_field(clouds, alpha_deg, widths_deg=WIDTHS_DEG):
+    """Gaussian clouds (`Cloud`) evaluated exactly at ``alpha_deg`` ((3,) or (N, 3)), composed
+    by their maximum as eq. 2 composes presses. A cloud without ``sigma_deg`` has eq. 3's."""
+    a = np.asarray(alpha_deg, dtype=float)
+    out = np.zeros(a.shape[:-1])
+    for c in clouds:
+        sig = (np.asarray(c.sigma_deg) if c.sigma_deg is not None
+               else c.intensity * np.asarray(widths_deg, dtype=float) / 4.0)
+        z = (a - np.asarray(c.center_deg)) / sig
+        out = np.maximum(out, c.intensity * np.exp(-0.5 * np.sum(z * z, axis=-1)))
+    return out[()]
+
+
+def clouds_map(clouds, resolution_deg=4.0, widths_deg=WIDTHS_DEG):
+    """A `DiscomfortMap` holding ``clouds`` on its grid (eq. 3's widths where a cloud has none)."""
+    m = DiscomfortMap(resolution_deg, widths_deg)
+    for c in clouds:
+        if c.sigma_deg is None:
+            m.update(c.center_deg, c.intensity)
+        else:
+            m.add_cloud(c.center_deg, c.intensity, c.sigma_deg)
+    return m
+
+
+def parse_clouds(raw, field, fail, max_clouds=None):
+    """Validate a JSON list of clouds (``{"center_deg", "intensity"[, "sigma_deg"]}``) into
+    `Cloud` values; ``fail(field, problem)`` raises, naming ``field[k].key``."""
+    if not isinstance(raw, list):
+        fail(field, "expected a list of {center_deg, intensity}")
+    if max_clouds is not None and len(raw) > max_clouds:
+        fail(field, f"{len(raw)} clouds; at most {max_clouds}")
+    clouds = []
+    for k, c in enumerate(raw):
+        at = f"{field}[{k}]"
+        if not isinstance(c, dict) or not {"center_deg", "intensity"} <= set(c) <= set(_CLOUD_KEYS):
+            fail(at, 'expected {"center_deg": [AR, PE, SE], "intensity": x} '
+                     'and optionally "sigma_deg": [AR, PE, SE]')
+        center = _state(c["center_deg"], f"{at}.center_deg", RANGES_DEG, fail)
+        i = c["intensity"]
+        if not _is_number(i) or not (0 < i <= 1):
+            fail(f"{at}.intensity", f"expected a number in (0, 1], got {i!r}")
+        sigma = None
+        if "sigma_deg" in c:
+            sigma = _vector(c["sigma_deg"], f"{at}.sigma_deg", fail)
+            if not all(MIN_SIGMA_DEG <= v <= MAX_SIGMA_DEG for v in sigma):
+                fail(f"{at}.sigma_deg", f"widths must be in [{MIN_SIGMA_DEG:g}, "
+                                        f"{MAX_SIGMA_DEG:g}] deg, got {sigma}")
+            sigma = tuple(sigma)
+        clouds.append(Cloud(tuple(center), float(i), sigma))
+    return clouds
+
+
 class Task:
     """A loaded, validated task. Build it with `load_task` or `Task.from_dict`."""
 
@@ -183,27 +235,7 @@ class Task:
         if not (math.isfinite(speed) and 0 < speed <= MAX_SPEED_DEG_S):
             fail("speed_deg_s", f"must be in (0, {MAX_SPEED_DEG_S:g}] deg/s, got {speed!r}")
 
-        clouds_raw = data["clouds"]
-        if not isinstance(clouds_raw, list):
-            fail("clouds", "expected a list of {center_deg, intensity}")
-        clouds = []
-        for k, c in enumerate(clouds_raw):
-            field = f"clouds[{k}]"
-            if not isinstance(c, dict) or not {"center_deg", "intensity"} <= set(c) <= set(_CLOUD_KEYS):
-                fail(field, 'expected {"center_deg": [AR, PE, SE], "intensity": x} '
-                            'and optionally "sigma_deg": [AR, PE, SE]')
-            center = _state(c["center_deg"], f"{field}.center_deg", RANGES_DEG, fail)
-            i = c["intensity"]
-            if not _is_number(i) or not (0 < i <= 1):
-                fail(f"{field}.intensity", f"expected a number in (0, 1], got {i!r}")
-            sigma = None
-            if "sigma_deg" in c:
-                sigma = _vector(c["sigma_deg"], f"{field}.sigma_deg", fail)
-                if not all(MIN_SIGMA_DEG <= v <= MAX_SIGMA_DEG for v in sigma):
-                    fail(f"{field}.sigma_deg", f"widths must be in [{MIN_SIGMA_DEG:g}, "
-                                               f"{MAX_SIGMA_DEG:g}] deg, got {sigma}")
-                sigma = tuple(sigma)
-            clouds.append(Cloud(tuple(center), float(i), sigma))
+        clouds = parse_clouds(data["clouds"], "clouds", fail)
 
         fam = None
         if "familiarisation" in data:
@@ -359,26 +391,14 @@ class Task:
         """
         key = (float(resolution_deg), tuple(float(w) for w in widths_deg))
         if self._reference is None or self._reference[0] != key:
-            m = DiscomfortMap(resolution_deg, widths_deg)
-            for c in self.clouds:
-                if c.sigma_deg is None:
-                    m.update(c.center_deg, c.intensity)
-                else:
-                    m.add_cloud(c.center_deg, c.intensity, c.sigma_deg)
+            m = clouds_map(self.clouds, resolution_deg, widths_deg)
             self._reference = (key, m)
         return self._reference[1]
 
     def cloud_field(self, alpha_deg, widths_deg=WIDTHS_DEG):
         """The reference clouds evaluated exactly at ``alpha_deg`` ((3,) or (N, 3)), off the grid:
         what `reference_intensity` interpolates; the two differ by the grid's interpolation."""
-        a = np.asarray(alpha_deg, dtype=float)
-        out = np.zeros(a.shape[:-1])
-        for c in self.clouds:
-            sig = (np.asarray(c.sigma_deg) if c.sigma_deg is not None
-                   else c.intensity * np.asarray(widths_deg, dtype=float) / 4.0)
-            z = (a - np.asarray(c.center_deg)) / sig
-            out = np.maximum(out, c.intensity * np.exp(-0.5 * np.sum(z * z, axis=-1)))
-        return out[()]
+        return clouds_field(self.clouds, alpha_deg, widths_deg)
 
     def reference_intensity(self, alpha_deg, resolution_deg=4.0, widths_deg=WIDTHS_DEG):
         """i_ref(alpha): trilinear interpolation at alpha (deg) of `reference_map` on the same
@@ -507,17 +527,23 @@ def load_task(name_or_path):
     """
     key = str(name_or_path)
     path = tasks_dir() / f"{key}.json" if key in BUILTIN_TASKS else Path(key)
-    text = read_small_text(path, MAX_TASK_BYTES, "task file", TaskError)
+    data = load_small_json(path, MAX_TASK_BYTES, "task file", TaskError)
+    return Task.from_dict(data, source=str(path))
+
+
+def load_small_json(path, limit, what, error):
+    """The parsed JSON of a small regular file (`read_small_text`), or ``error`` in one line
+    naming the file: not JSON (line and column), nested too deeply, absurd numbers."""
+    text = read_small_text(path, limit, what, error)
     try:
-        data = json.loads(text)
+        return json.loads(text)
     except json.JSONDecodeError as e:
-        raise TaskError(f"{path}: (JSON): line {e.lineno} column {e.colno}: {e.msg}") from None
+        raise error(f"{path}: (JSON): line {e.lineno} column {e.colno}: {e.msg}") from None
     except RecursionError:
-        raise TaskError(f"{path}: (JSON): nested too deeply to be a task definition") from None
+        raise error(f"{path}: (JSON): nested too deeply to be a {what}") from None
     except ValueError as e:            # e.g. an integer of thousands of digits
         why = ("a number with thousands of digits" if "digits" in str(e) else str(e).splitlines()[0])
-        raise TaskError(f"{path}: (JSON): {why}: not a task value") from None
-    return Task.from_dict(data, source=str(path))
+        raise error(f"{path}: (JSON): {why}: not a {what} value") from None
 
 
 def read_small_text(path, limit, what, error):
@@ -578,4 +604,5 @@ def _state(value, field, limits, fail):
     return v
 
 
-__all__ = ["Task", "Cloud", "Familiarisation", "TaskError", "load_task", "trilinear", "tasks_dir", "RAMP_S"]
+__all__ = ["Task", "Cloud", "clouds_field", "clouds_map", "parse_clouds", "Familiarisation",
+           "TaskError", "load_task", "trilinear", "tasks_dir", "RAMP_S"]

@@ -43,6 +43,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .errors import NotSaved, UsageError
+from .shoulder import asl_to_shoulder_frame
 from .session_file import SessionExistsError, sanitize_label, session_path, write_new_session, write_session
 
 __all__ = ["TrialSpec", "Trial", "Saved", "JournalRecorder", "check_out_dir", "open_input", "open_sink",
@@ -65,6 +66,8 @@ AUDIO_CHOICES = ("auto",) + LIVE_AUDIO + ("wav", "none")
 #: What draws the operator window's 3-D view (`bullet_therapy.world.RENDERERS`, named here
 #: without importing PyBullet).
 RENDERERS = ("tiny", "auto", "egl")
+#: Largest simulated GH offset (`bullet_therapy.patient.MAX_GH_OFFSET_MM`).
+MAX_GH_OFFSET_MM = 50.0
 
 
 @dataclass(frozen=True)
@@ -97,6 +100,9 @@ class TrialSpec:
     notes: str = ""
     volume: float = 1.0
     extra: dict = field(default_factory=dict)
+    patient: str | None = None
+    gh_offset_mm: tuple | None = None
+    calibrate_shoulder: bool = False
 
     def __post_init__(self):
         if not (isinstance(self.participant, str) and PARTICIPANT_RE.fullmatch(self.participant)):
@@ -119,6 +125,14 @@ class TrialSpec:
             raise UsageError(f"run: expected a whole number >= 1 or None, got {self.run!r}")
         if self.renderer not in RENDERERS:
             raise UsageError(f"--renderer: expected one of {', '.join(RENDERERS)}, got {self.renderer!r}")
+        if self.gh_offset_mm is not None:
+            off = self.gh_offset_mm
+            if (not isinstance(off, tuple) or len(off) != 3
+                    or not all(isinstance(v, float) and math.isfinite(v) for v in off)):
+                raise UsageError(f"--gh-offset-mm: expected three finite numbers A,S,L (mm), got {off!r}")
+            if math.hypot(*off) > MAX_GH_OFFSET_MM:
+                raise UsageError(f"--gh-offset-mm: |offset| = {math.hypot(*off):.4g} mm; at most "
+                                 f"{MAX_GH_OFFSET_MM:g} mm")
         if self.audio not in AUDIO_CHOICES:
             raise UsageError(f"audio: expected one of {', '.join(AUDIO_CHOICES)}, got {self.audio!r}")
         try:
@@ -212,10 +226,23 @@ class Trial:
             problem = gl_display_problem()      # before p.connect(p.GUI), which can end the process
             if problem:
                 raise UsageError(f"--pybullet-gui: {problem}")
+        patient = None
+        if spec.patient is not None:
+            from .patient import load_patient
+
+            patient = load_patient(spec.patient)
+            if source is not None or spec.input != "sim":
+                used = source.name if source is not None else spec.input
+                raise UsageError(f"--patient: a simulated patient presses for themselves; it cannot be "
+                                 f"used with the human input {used!r} (leave --input at sim)")
+            if spec.audio == "auto":
+                spec = spec.replace(audio="none")     # a patient feels; no beeps to play
+        gh_offset_mm = spec.gh_offset_mm if spec.gh_offset_mm is not None else (
+            patient.gh_offset_mm if patient is not None else (0.0, 0.0, 0.0))
         opened = []
         try:
             if source is None:
-                source = open_input(spec)
+                source = open_input(spec, patient)
                 opened.append(source)
             realtime = spec.realtime or spec.pybullet_gui or source.name != "sim"
             if sink is None:
@@ -231,7 +258,13 @@ class Trial:
             # The trial's seed drives the simulated participant; the world's only picks IK
             # restarts for its posture before settling (which re-solves it from the checked
             # path), so it is fixed, and a new world for the same set-up is quick.
-            world = TherapyWorld(side=spec.side, gui=spec.pybullet_gui, seed=0,
+            from .world import HumanArm
+
+            human = None
+            if any(gh_offset_mm):
+                human = HumanArm.with_elbow_distance(gh_offset_m=tuple(
+                    float(v) / 1000.0 for v in asl_to_shoulder_frame(gh_offset_mm, spec.side)))
+            world = TherapyWorld(side=spec.side, gui=spec.pybullet_gui, seed=0, human=human,
                                  panels=spec.pybullet_panels, renderer=spec.renderer)
             opened.append(world)
             loop = TrialLoop(task, world, source, config, audio=sink, recorder=JournalRecorder(out))
@@ -438,10 +471,14 @@ def interrupts_end(on_signal):
             signal.signal(sig, h)
 
 
-def open_input(spec):
+def open_input(spec, patient=None):
     """The input source ``spec.input`` names. The keyboard and the slider live in the GUI's
     windows (it hands them to `Trial.open`), so on its own a trial takes the simulated
-    participant or a board."""
+    participant (or ``patient``, a simulated patient) or a board."""
+    if patient is not None:
+        from .inputs import PatientInput
+
+        return PatientInput(patient, seed=spec.seed)
     if spec.input == "sim":
         from .inputs import SimInput
 
