@@ -556,6 +556,9 @@ def write_fig4(session, out, n_snapshots=5, stem=None):
     ax_i.plot(t, x, color="tab:red", lw=1.2, label="input i(t)")
     if np.any(np.isfinite(s.reference_intensity)):
         ax_i.plot(t, s.reference_intensity, color="tab:blue", lw=1.0, alpha=0.7, label="reference")
+    felt = s.arrays.get("felt_intensity")
+    if felt is not None and np.any(np.isfinite(felt)):
+        ax_i.plot(t, felt, color="tab:green", lw=1.0, alpha=0.8, label="felt (simulated patient)")
     for k in idx:
         ax_i.axvline(t[k], color="grey", lw=0.6, ls=":")
     ax_i.set_ylabel("intensity")
@@ -570,8 +573,11 @@ def write_fig4(session, out, n_snapshots=5, stem=None):
     ax_a.set_xlabel("time (s)")
     ax_a.set_ylabel("angle (deg)")
     ax_a.legend(fontsize=8, loc="upper right")
+    rec = meta.get("recovery") or {}
+    caption = (f"\nrecovery error {rec['error']:.3f} (floor {rec['floor']:.3f}: an ideal patient's own) against "
+               f"patient {meta['patient']['name']}'s latent field" if rec and meta.get("patient") else "")
     fig.suptitle(f"{s.path.name}: the map as it was drawn (max over AR), the input, PE and SE "
-                 "(AR locked at 0)", fontsize=11)
+                 f"(AR locked at 0){caption}", fontsize=11)
     paths = _save_figure(fig, out, stem or s.path.stem)
     plt.close(fig)
     return paths

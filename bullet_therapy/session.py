@@ -114,6 +114,7 @@ class TrialLoop:
         self.map = DiscomfortMap(cfg.resolution_deg, cfg.widths_deg)
         self.reference = task.reference_map(cfg.resolution_deg, cfg.widths_deg)
         self.beeps = BeepScheduler()
+        self._beeping = getattr(source, "patient", None) is None
         self.events = []
         self.k = 0                     # samples logged so far
         self.started_at = None
@@ -262,7 +263,8 @@ class TrialLoop:
             # so that they hear the beep rate their press corresponds to.
             i_ref = float(fam.level(t))
             i_beep = i_ref if i_ref == i_ref else self._last_input
-        onsets = self.beeps.step(t, i_beep)
+        # a simulated patient feels their discomfort: nothing is emulated by beeps
+        onsets = self.beeps.step(t, i_beep) if self._beeping else []
         # The next onset is known as soon as a beep has ended: telling the sink then lets a
         # backend with latency start the beep ahead of time.
         if self.audio is not None and (onsets or self.beeps.next_onset is not None):
