@@ -142,6 +142,51 @@ def fuzz_tasks(cases, seed=0):
     return out
 
 
+_GOOD_PATIENT = {"name": "p01",
+                 "discomfort_clouds": [{"center_deg": [0, 50, 95], "intensity": 0.8, "sigma_deg": [15, 10, 10]}],
+                 "response": {"delay_s": 1.2, "gain": 0.7, "exponent": 1.0, "noise_sd": 0.03},
+                 "gh_offset_mm": [0, 0, 0]}
+
+
+def fuzz_patients(cases, seed=0):
+    """Mutated patient files (DESIGN.md section 7): wrong types, missing and unknown keys,
+    out-of-range clouds, response parameters and GH offsets."""
+    from .patient import Patient, PatientError
+
+    rng = random.Random(seed)
+    out = Outcome("patient files")
+    for _ in range(cases):
+        data = json.loads(json.dumps(_GOOD_PATIENT))
+        for _ in range(rng.randint(1, 3)):
+            key = rng.choice(list(_GOOD_PATIENT) + ["junk"])
+            r = rng.random()
+            if r < 0.2:
+                data.pop(key, None)
+            elif r < 0.55:
+                data[key] = copy.deepcopy(rng.choice(_JUNK))
+            elif key == "response" and isinstance(data.get(key), dict):
+                field = rng.choice(["delay_s", "gain", "exponent", "noise_sd", "lag"])
+                data[key][field] = copy.deepcopy(rng.choice(_JUNK + [rng.uniform(-10, 10)]))
+            elif key == "discomfort_clouds" and isinstance(data.get(key), list) and data[key] \
+                    and isinstance(data[key][-1], dict):
+                field = rng.choice(["center_deg", "intensity", "sigma_deg"])
+                data[key][-1][field] = copy.deepcopy(rng.choice(
+                    _JUNK + [[rng.uniform(-300, 300) for _ in range(3)]]))
+            elif key == "gh_offset_mm":
+                data[key] = [rng.uniform(-80, 80) for _ in range(3)]
+        try:
+            Patient.from_dict(data, source="fuzz.json")
+            out.accepted += 1
+        except PatientError as e:
+            if _one_line(e) and str(e).startswith("fuzz.json: "):
+                out.refused += 1
+            else:
+                out.crash(data, e)
+        except Exception as e:   # noqa: BLE001
+            out.crash(data, e)
+    return out
+
+
 # -- session files ----------------------------------------------------------------------
 
 def _sample_session(path):
@@ -226,6 +271,7 @@ _WORDS = ["gui", "trial", "study", "analyze", "replay", "recover", "calibrate", 
           "--duration", "--t-s", "--realtime", "--discomfort-stop", "--hold-timeout", "--rom",
           "--out", "--participants", "--repetitions", "--tasks", "--jobs", "--csv", "--autostart",
           "--delay-source", "--fig4", "--speed", "--renderer", "egl", "tiny", "--pybullet-panels",
+          "--patient", "@PATIENT", "--gh-offset-mm", "10,0,-5", "1,2", "99,0,0", "--calibrate-shoulder",
           "A", "free", "fam", "nope.json", "sim", "keyboard", "serial:", "serial:auto", "left",
           "middle", "0", "-1", "1", "0.5", "1e9", "nan", "x", "SE<=110", "SE<<3", "", "--", "-h",
           "@TINY", "@OUT", "@SESSION", "@JOURNAL", "@DIR", "日本", "a b"]
@@ -233,6 +279,7 @@ _WORDS = ["gui", "trial", "study", "analyze", "replay", "recover", "calibrate", 
 
 #: Commands that work on the fixtures (`_fixtures`), each fuzzed by a few random edits.
 _BASES = [["trial", "--headless", "--task", "@TINY", "--out", "@OUT"],
+          ["trial", "--headless", "--task", "@TINY", "--patient", "@PATIENT", "--out", "@OUT"],
           ["trial", "--headless", "--task", "free", "--duration", "0.5", "--out", "@OUT"],
           ["gui", "--task", "@TINY", "--out", "@OUT"],
           ["study", "--participants", "1", "--repetitions", "1", "--tasks", "@TINY", "--out", "@OUT"],
@@ -309,6 +356,7 @@ def _fixtures(tmp):
 
     tmp = Path(tmp)
     (tmp / "tiny.json").write_text(json.dumps(_TINY_TASK))
+    (tmp / "patient.json").write_text(json.dumps(_GOOD_PATIENT))
     ax = [np.arange(-90, 91, 4.0), np.arange(-20, 161, 4.0), np.arange(0, 145, 4.0)]
     arrays = empty_arrays(*ax, n=50)
     arrays["t"] = np.arange(50) * 0.01
@@ -316,7 +364,8 @@ def _fixtures(tmp):
     (tmp / "d").mkdir(exist_ok=True)
     write_session(tmp / "d" / "sub-01_task-free_run-1.npz", arrays, example_metadata())
     (tmp / "sub-01_task-x_run-1.journal").write_bytes(b"BTJ1")
-    return {"@TINY": str(tmp / "tiny.json"), "@OUT": str(tmp / "out"), "@DIR": str(tmp / "d"),
+    return {"@TINY": str(tmp / "tiny.json"), "@PATIENT": str(tmp / "patient.json"), "@OUT": str(tmp / "out"),
+            "@DIR": str(tmp / "d"),
             "@SESSION": str(tmp / "d" / "sub-01_task-free_run-1.npz"),
             "@JOURNAL": str(tmp / "sub-01_task-x_run-1.journal")}
 
@@ -365,13 +414,34 @@ def fuzz_files_through_commands(cases, seed=0):
             path.write_bytes(good if rng.random() < 0.2 else _corrupt(good, rng))
             journal = case / "sub-01_task-A_run-2.journal"
             journal.write_bytes(_corrupt_journal(rng))
-            command = rng.choice(["analyze", "export", "replay", "recover"])
-            argv = {"analyze": ["analyze", str(case), "--out", str(case / "report")],
+            command = rng.choice(["analyze", "export", "replay", "recover", "patient"])
+            if command == "patient":
+                (case / "tiny.json").write_text(json.dumps(_TINY_TASK))
+                text = json.dumps(_GOOD_PATIENT).encode()
+                (case / "patient.json").write_bytes(text if rng.random() < 0.2 else _corrupt_text(text, rng))
+            argv = {"patient": ["trial", "--headless", "--task", str(case / "tiny.json"), "--patient",
+                                str(case / "patient.json"), "--out", str(case / "runs")],
+                    "analyze": ["analyze", str(case), "--out", str(case / "report")],
                     "export": ["export", str(path), "--csv"],
                     "replay": ["replay", str(path), "--speed", "50", "--close-at-end"],
                     "recover": ["recover", str(case), "--out", str(case / "rec")]}[command]
             _judge(out, argv, _run_command(argv, cwd=case, display=display if command == "replay" else None))
     return out
+
+
+def _corrupt_text(data, rng):
+    """A JSON text with a few bytes flipped, cut short, or a value replaced by junk."""
+    r = rng.random()
+    if r < 0.4:
+        b = bytearray(data)
+        for _ in range(rng.randint(1, 5)):
+            b[rng.randrange(len(b))] = rng.getrandbits(8)
+        return bytes(b)
+    if r < 0.6:
+        return data[: rng.randrange(len(data))]
+    d = json.loads(data)
+    d[rng.choice(list(d) + ["x"])] = copy.deepcopy(rng.choice(_JUNK))
+    return json.dumps(d).encode()
 
 
 def _corrupt_journal(rng):
@@ -397,7 +467,8 @@ def _corrupt_journal(rng):
     return data
 
 
-FUZZERS = {"serial": fuzz_serial, "tasks": fuzz_tasks, "sessions": fuzz_session_files,
+FUZZERS = {"serial": fuzz_serial, "tasks": fuzz_tasks, "patients": fuzz_patients,
+           "sessions": fuzz_session_files,
            "arguments": fuzz_arguments, "file commands": fuzz_files_through_commands}
 #: Doors whose cases each start a Python process (about a second each): fewer of them.
 _SLOW = {"arguments": 20, "file commands": 20}
