@@ -245,6 +245,7 @@ class OperatorApp:
         self.var_out = tk.StringVar(r, str(a.out))
         self.var_cue = tk.BooleanVar(r, a.audio in ("none", "wav"))
         self.var_camera = tk.BooleanVar(r, True)
+        self.var_calibrate = tk.BooleanVar(r, bool(a.calibrate_shoulder))
 
         row = 0
 
@@ -314,6 +315,10 @@ class OperatorApp:
         row += 1
         self.w_camera = ttk.Checkbutton(setup, text="3-D view (10 Hz)", variable=self.var_camera)
         self.w_camera.grid(row=row, column=0, columnspan=3, sticky="w")
+        row += 1
+        self.w_gh_calibrate = ttk.Checkbutton(setup, text="Calibrate the shoulder centre first",
+                                              variable=self.var_calibrate)
+        self.w_gh_calibrate.grid(row=row, column=0, columnspan=3, sticky="w")
         row += 1
         ttk.Button(setup, text="Show the participant window", command=self._show_participant).grid(
             row=row, column=0, columnspan=3, sticky="we", pady=(6, 0))
@@ -621,6 +626,7 @@ class OperatorApp:
         for w in (self.w_task_file, self.w_out_browse, self.btn_fam, self.btn_protocol):
             w.configure(state=fixed)
         self.w_camera.configure(state=setup_state)
+        self.w_gh_calibrate.configure(state=setup_state)
         self.btn_protocol_stop.configure(state="normal" if protocol else "disabled")
         serial = self.var_input.get() == "serial"
         self.w_port.configure(state="normal" if serial and not trial else "disabled")
@@ -675,6 +681,7 @@ class OperatorApp:
         opts["hold_timeout_s"] = None
         if not self.var_camera.get():
             opts["renderer"] = "tiny"        # nothing to draw: no GL context to open
+        opts["calibrate_shoulder"] = bool(self.var_calibrate.get())
         opts.update(overrides or {})
         return self.args.replace(**opts)
 
