@@ -30,7 +30,15 @@ writes, under ``REPORT``:
   (``gain_compensation`` in its metadata);
 - ``fig4/<stem>.png``/``.pdf`` on request: a Fig. 4-style figure of a trial (map snapshots
   over time, the input i(t), PE and SE over time);
-- ``report.md``: the table, what compensation and gain correction did, what was skipped.
+- ``report.md``: the table, what compensation and gain correction did, what was skipped;
+- simulated patients' trials (metadata ``patient``) never enter Table I's rows: they are
+  reported apart (`analyze_recovery`, DESIGN.md section 5) in ``recovery.md``,
+  ``recovery.csv`` (per raw trial), ``recovery_tasks.csv`` and a section of ``report.md``: per
+  task the waterfall raw, + delay, + gain (the patient's familiarisation delay and gain), +
+  GH calibration (the calibrated twin: same patient and seed, ``--calibrate-shoulder``), all
+  together, the floor, and the share of the gap each closes (`bullet_therapy.recovery`: a
+  corrected error below the floor is over-correction), every error over the RAW trial's
+  region; corrected copies under ``recovery/<step>/`` and ``recovery.png``/``.pdf``.
 
 The delay removed is, by default, each participant's familiarisation delay (``--delay-source
 fam``): compensation is then judged with a delay measured on another trial, never fitted on
@@ -64,12 +72,14 @@ from .atomic import write_atomic
 from .compensation import compensated_intensity, drawn_intensity, gain_compensation, rebuild_map
 from .discomfort_map import DiscomfortMap
 from .metrics import (baselines, intensity_score, location_shifts, map_score, map_score_layer,
-                      mean_std, response_delay)
+                      mean_std, recovery_error, recovery_region, response_delay)
+from .progress import ProgressBar
+from .recovery import STEP_TITLES, STEPS, TARGET_SHARE, pair_twins, twin_key, waterfall
 from .session_file import SessionFileError, read_session, write_session
 
 __all__ = ["TABLE1_COLUMNS", "TrialResult", "Report", "compensated_intensity", "rebuild_map",
            "compensate", "find_sessions", "analyze", "run_analyze", "write_fig4",
-           "phase_waypoints"]
+           "phase_waypoints", "analyze_recovery", "write_recovery_figure", "RECOVERY_COLUMNS"]
 
 TABLE1_COLUMNS = ("task", "n_trials", "intensity_score_mean", "intensity_score_std",
                   "map_score_mean", "map_score_std", "delay_s_mean",
@@ -130,9 +140,10 @@ def compensate(session, delay_s, source="response_delay", gain=1.0):
 
 
 def is_derived(metadata):
-    """A copy made by an analysis (delay- or gain-compensated), not a trial."""
+    """A copy made by an analysis (delay- or gain-compensated, or a patient's corrected
+    copy), not a trial."""
     return (float(metadata.get("delay_compensation_s", 0.0) or 0.0) != 0.0
-            or gain_compensation(metadata) != 1.0)
+            or gain_compensation(metadata) != 1.0 or metadata.get("recovery_correction") is not None)
 
 
 def stored_layer_score(session):
@@ -252,6 +263,10 @@ class Report:
     splits: list = field(default_factory=list)       # (label, [row names]): one label, several tasks
     files: list = field(default_factory=list)
     n_valid: int = 0
+    patients: list = field(default_factory=list)     # paths of simulated patients' sessions (apart)
+    recovery: list = field(default_factory=list)     # per raw patient trial (RECOVERY_COLUMNS)
+    recovery_table: list = field(default_factory=list)   # per task: the waterfall
+    unpaired_twins: list = field(default_factory=list)
 
 
 def _fam_info(sessions):
@@ -574,13 +589,280 @@ def write_fig4(session, out, n_snapshots=5, stem=None):
     ax_a.set_ylabel("angle (deg)")
     ax_a.legend(fontsize=8, loc="upper right")
     rec = meta.get("recovery") or {}
-    caption = (f"\nrecovery error {rec['error']:.3f} (floor {rec['floor']:.3f}: an ideal patient's own) against "
-               f"patient {meta['patient']['name']}'s latent field" if rec and meta.get("patient") else "")
+    f3 = lambda v: "n/a" if v is None else f"{float(v):.3f}"  # noqa: E731 - null: an empty region
+    caption = (f"\nrecovery error {f3(rec.get('error'))} (floor {f3(rec.get('floor'))}: an ideal patient's own) "
+               f"against patient {meta['patient']['name']}'s latent field" if rec and meta.get("patient") else "")
     fig.suptitle(f"{s.path.name}: the map as it was drawn (max over AR), the input, PE and SE "
                  f"(AR locked at 0){caption}", fontsize=11)
     paths = _save_figure(fig, out, stem or s.path.stem)
     plt.close(fig)
     return paths
+
+
+# --------------------------------------------------------------------------- simulated patients
+
+#: ``recovery.csv``: one row per raw patient trial (DESIGN.md section 5); every error is over
+#: the raw trial's region. ``<step>``: the recovery error after that correction alone (``all``:
+#: the calibrated twin with delay and gain), NaN where it could not be made.
+RECOVERY_COLUMNS = ("file", "participant", "patient", "task", "run", "seed", "region_cells", "floor", "raw",
+                    "delay", "gain", "gh", "all", "delay_gain", "over_corrected", "fam_delay_s", "fam_gain",
+                    "true_delay_s", "true_gain", "gh_offset_mm", "twin_file", "twin_calibrated",
+                    "twin_residual_mm", "location_error_deg", "location_error_delay_deg",
+                    "n_crossings", "n_missed")
+#: ``recovery_tasks.csv``, one row per task: `recovery.waterfall`'s columns.
+RECOVERY_TABLE_COLUMNS = ("task", "n", "raw", "floor") + tuple(
+    f"{step}{k}" for step in STEPS for k in ("", "_share", "_verdict", "_n", "_n_over")) + (
+    "target", "location_error_deg_mean", "location_error_delay_deg_mean")
+
+
+def _is_patient(s):
+    return isinstance(s.metadata.get("patient"), dict)
+
+
+def _is_twin(meta):
+    """A calibrated twin: calibrated before its task (``gh_calibration``), or planned as one
+    by a study (so that it is one even before the calibration is wired in)."""
+    study = meta.get("study") if isinstance(meta.get("study"), dict) else {}
+    return meta.get("gh_calibration") is not None or bool(study.get("calibrated_twin"))
+
+
+def _patient_fam_info(sessions):
+    """(participant, patient name) -> (delay_s, gain) from the patient's (first)
+    familiarisation: the only source of the corrections, never the latent field."""
+    info = {}
+    for s in sorted(sessions, key=lambda s: (str(s.metadata.get("participant")), s.metadata.get("run", 0))):
+        fam = s.metadata.get("familiarisation")
+        key = (str(s.metadata.get("participant")), s.metadata["patient"].get("name"))
+        if isinstance(fam, dict) and key not in info:
+            d, g = fam.get("delay_s"), fam.get("gain")
+            info[key] = (float(d) if isinstance(d, (int, float)) else math.nan,
+                         float(g) if isinstance(g, (int, float)) else math.nan)
+    return info
+
+
+def _rel(s, directory):
+    try:
+        return s.path.resolve().relative_to(Path(directory).resolve()).as_posix()
+    except ValueError:
+        return s.path.name
+
+
+def _grid(s):
+    meta = s.metadata
+    ar = s.ar_deg
+    return (float(meta.get("resolution_deg", ar[1] - ar[0] if len(ar) > 1 else 4.0)),
+            tuple(meta.get("widths_deg", (60.0, 25.0, 25.0))), float(meta.get("support_threshold", 0.01)))
+
+
+def _plain_or_none(x):
+    return float(x) if isinstance(x, (int, float)) and math.isfinite(x) else None
+
+
+def _recovery_copy(src, delay_s, gain, region, true_map, floor, raw_rel, twin_rel, target):
+    """``src`` (the raw trial or its twin) with the familiarisation delay and/or gain removed
+    (`compensate`), its metadata's ``recovery`` re-scored over the RAW trial's ``region`` and
+    the corrections recorded (``recovery_correction``), written as a full session file at
+    ``target``; returns the corrected map."""
+    arrays, metadata = compensate(src, delay_s, "familiarisation", gain=gain)
+    error = recovery_error(arrays["map"], true_map, region)
+    loc = location_shifts(arrays["alpha_hat_deg"], arrays["felt_intensity"], drawn_intensity(arrays, metadata))
+    metadata["recovery"] = {"error": _plain_or_none(error), "floor": _plain_or_none(floor),
+                            "region_cells": int(np.count_nonzero(region)), "region_of": raw_rel,
+                            "location_error_deg": _plain_or_none(loc["location_error_deg"])}
+    metadata["recovery_correction"] = {"delay_s": float(delay_s), "delay_source": "familiarisation",
+                                       "gain": float(gain), "gain_source": "familiarisation",
+                                       "gh_calibration_twin": twin_rel, "scored_over": raw_rel}
+    target.parent.mkdir(parents=True, exist_ok=True)
+    write_session(target, arrays, metadata, overwrite=True)
+    return arrays["map"]
+
+
+def _recovery_trial(s, twin, fam, directory, out):
+    """One raw patient trial's waterfall (a `RECOVERY_COLUMNS` row) and the maps the figure
+    shows; the corrected copies go under ``out/recovery/<step>/``."""
+    meta = s.metadata
+    patient = meta["patient"]
+    res, widths, threshold = _grid(s)
+    # The region is the raw trial's, and stays so for every copy: the twin moves the arm
+    # along another true path, but it is judged on where the raw trial's ideal map lies.
+    region, ideal = recovery_region(s.alpha_true_deg, s.felt_intensity, res, widths, threshold)
+    true_map = s.true_discomfort_map
+    rel = _rel(s, directory)
+    pid = str(meta.get("participant"))
+    d, g = fam.get((pid, patient.get("name")), (math.nan, math.nan))
+    has_d, has_g = math.isfinite(d), math.isfinite(g) and g > 0
+    floor = recovery_error(ideal, true_map, region)
+    resp = patient.get("response") or {}
+    off = meta.get("gh_offset_mm") or patient.get("gh_offset_mm")
+    row = {c: math.nan for c in RECOVERY_COLUMNS}
+    row.update(file=rel, participant=pid, patient=str(patient.get("name")), task=str(meta.get("task")),
+               run=int(meta.get("run", 0)), seed=meta.get("seed"), region_cells=int(np.count_nonzero(region)),
+               floor=floor, raw=recovery_error(s.map, true_map, region), fam_delay_s=d, fam_gain=g,
+               true_delay_s=resp.get("delay_s", math.nan), true_gain=resp.get("gain", math.nan),
+               gh_offset_mm=float(np.linalg.norm(off)) if off else math.nan, twin_file="",
+               twin_calibrated="", twin_residual_mm=math.nan)
+    maps = {"true": true_map, "ideal": ideal, "raw": s.map}
+    twin_rel = _rel(twin, directory) if twin is not None else None
+
+    def copy(step, src, delay, gain):
+        target = out / "recovery" / step / _rel(src, directory)
+        m = _recovery_copy(src, delay, gain, region, true_map, floor, rel, twin_rel if src is twin else None,
+                           target)
+        row[step] = recovery_error(m, true_map, region)
+        maps[step] = m
+
+    if has_d:
+        copy("delay", s, d, 1.0)
+    if has_g:
+        copy("gain", s, 0.0, g)
+    if has_d and has_g:
+        copy("delay_gain", s, d, g)
+    if twin is not None:
+        cal = twin.metadata.get("gh_calibration")
+        row.update(twin_file=twin_rel, twin_calibrated="yes" if cal is not None else "no",
+                   twin_residual_mm=(cal or {}).get("residual_mm", math.nan))
+        row["gh"] = recovery_error(twin.map, true_map, region)
+        maps["gh"] = twin.map
+        if has_d and has_g:
+            copy("all", twin, d, g)
+    row["over_corrected"] = ";".join(k for k in STEPS if row[k] < floor)
+    loc = location_shifts(s.alpha_hat_deg, s.felt_intensity, s.intensity)
+    row.update(location_error_deg=loc["location_error_deg"], n_crossings=loc["n_crossings"],
+               n_missed=loc["n_missed"])
+    if has_d:
+        row["location_error_delay_deg"] = location_shifts(
+            s.alpha_hat_deg, s.felt_intensity, compensated_intensity(s.t, s.intensity, d))["location_error_deg"]
+    return row, maps, region
+
+
+def analyze_recovery(sessions, directory, out, stream=None):
+    """The simulated patients' part of `analyze` (DESIGN.md section 5; module `recovery`).
+
+    ``sessions``: the patient trials read (familiarisations, raw trials, calibrated twins).
+    Each raw trial is paired with its twin (`recovery.pair_twins`), corrected with its
+    patient's familiarisation delay and gain, and every error is taken over the raw trial's
+    region. Returns ``(per-trial rows, per-task waterfall rows, unpaired twins, figure
+    input)``; writes the corrected copies under ``out/recovery/``."""
+    err = stream or sys.stderr
+    fam = _patient_fam_info([s for s in sessions if s.metadata.get("familiarisation")])
+    trials = [s for s in sessions if not s.metadata.get("familiarisation")
+              and np.any(np.isfinite(s.true_discomfort_map))]
+    by_id = {str(s.path): s for s in trials}
+    pairs, unpaired = pair_twins([{"id": str(s.path), "key": twin_key(s.metadata), "twin": _is_twin(s.metadata),
+                                   "order": (int(s.metadata.get("run", 0)), str(s.path))} for s in trials])
+    raw = [by_id[i] for i in pairs]
+    groups, _ = _task_rows(raw)
+    rows, shown = [], None
+    bar = ProgressBar("analyze: patients", len(raw), " trials", stream=err)
+    for name, group in groups.items():
+        for s in sorted(group, key=lambda s: str(s.path)):
+            twin = by_id.get(pairs[str(s.path)])
+            row, maps, region = _recovery_trial(s, twin, fam, directory, out)
+            row["task"] = name
+            rows.append(row)
+            if shown is None:
+                shown = (s, maps, region, row)
+            bar.update(len(rows))
+    bar.close()
+    table = waterfall(rows)
+    for t in table:
+        mine = [r for r in rows if r["task"] == t["task"]]
+        for key in ("location_error_deg", "location_error_delay_deg"):
+            t[f"{key}_mean"] = mean_std([r[key] for r in mine])[0]
+    return rows, table, [by_id[i] for i in unpaired], shown
+
+
+def write_recovery_figure(shown, out, stem="recovery"):
+    """One patient trial: the latent field beside the ideal patient's map, the drawn map and
+    the corrected ones (maximum over AR, AR locked at 0), the raw trial's region outlined,
+    each with its recovery error over that region. Returns the files written."""
+    s, maps, region, row = shown
+    plt = _pyplot()
+    panels = [("true", "latent field (true)"), ("ideal", "ideal patient (floor)"), ("raw", "drawn (raw)")]
+    panels += [(k, STEP_TITLES[k]) for k in ("delay_gain", "all") if k in maps]
+    pe, se = s.pe_deg, s.se_deg
+    fig, axes = plt.subplots(1, len(panels), figsize=(3.6 * len(panels), 3.9), squeeze=False,
+                             constrained_layout=True)
+    flat = [maps[k].max(axis=0) for k, _ in panels]
+    xlim, ylim = _view_limits(flat, pe, se, [s.alpha_true_deg])
+    outline = region.any(axis=0).astype(float)
+    im = None
+    for ax, (key, title), m in zip(axes[0], panels, flat):
+        im = ax.imshow(m.T, origin="lower", extent=_extent(pe, se), cmap="hot", vmin=0, vmax=1,
+                       interpolation="bilinear", aspect="auto")
+        ax.contour(pe, se, outline.T, levels=[0.5], colors="tab:cyan", linewidths=0.8)
+        a = s.alpha_true_deg
+        ax.plot(a[:, 1], a[:, 2], color="white", lw=0.6, alpha=0.6)
+        e = row["floor"] if key == "ideal" else row.get(key, math.nan) if key != "true" else None
+        shown_e = "" if e is None else f"\nrecovery error {e:.3f}" if math.isfinite(e) else "\nrecovery error n/a"
+        ax.set_title(title + shown_e, fontsize=9)
+        ax.set_xlim(*xlim)
+        ax.set_ylim(*ylim)
+        ax.set_xlabel("PE (deg)")
+    axes[0, 0].set_ylabel("SE (deg)")
+    if im is not None:
+        fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.8, label="discomfort")
+    fig.suptitle(f"{s.path.name} (patient {row['patient']}): maps (max over AR); cyan: the raw trial's "
+                 "region, white: the true path", fontsize=10)
+    paths = _save_figure(fig, out, stem)
+    plt.close(fig)
+    return paths
+
+
+def _pct(x):
+    return "n/a" if not isinstance(x, (int, float)) or not math.isfinite(x) else f"{100 * x:.0f} %"
+
+
+def recovery_md(table, rows, unpaired, directory):
+    """``recovery.md``: the waterfall per task, then what the columns mean."""
+    f3 = lambda v: "n/a" if not isinstance(v, (int, float)) or not math.isfinite(v) else f"{v:.3f}"  # noqa: E731
+
+    def cell(t, step):
+        mark = {"over-correction": ", **over-correction**", "worse": ", worse"}.get(t[f"{step}_verdict"], "")
+        return f"{f3(t[step])} ({_pct(t[f'{step}_share'])}{mark})"
+
+    steps = ("delay", "gain", "gh", "all")
+    lines = ["| task | n | raw | " + " | ".join(STEP_TITLES[k] for k in steps) + " | floor | "
+             f"target (all >= {100 * TARGET_SHARE:.0f} %) | {STEP_TITLES['delay_gain']} |",
+             "|---|---|---|" + "---|" * len(steps) + "---|---|---|"]
+    for t in table:
+        lines.append(f"| {t['task']} | {t['n']} | {f3(t['raw'])} | " + " | ".join(cell(t, k) for k in steps)
+                     + f" | {f3(t['floor'])} | {t['target']} | {cell(t, 'delay_gain')} |")
+    n_uncal = sum(r["twin_calibrated"] == "no" for r in rows)
+    n_notwin = sum(not r["twin_file"] for r in rows)
+    notes = ["", "Recovery error: RMSE of a map against the patient's latent field over the cells where an "
+             "ideal patient's map (pressing exactly what they feel, no delay, drawn at the true state) "
+             "exceeds the support threshold; the region is the RAW trial's, shared by every corrected "
+             "copy and by the calibrated twin. Floor: the ideal patient's own error. Each cell: the mean "
+             "over trials and, in brackets, the share of the gap (raw - floor) closed, pooled over trials "
+             "and counting the distance to the floor on either side (`bullet_therapy.recovery`): a "
+             "correction that ends below the floor is **over-correction** (eq. 2's maximum rewards "
+             "inflated presses), never success, and one that ends further below the floor than raw "
+             "was above it scores < 0.",
+             "",
+             "Corrections, each alone on the raw trial: *+ delay* the patient's familiarisation delay "
+             "(the map rebuilt from the press at t + delay), *+ gain* divided by their familiarisation "
+             "gain and clipped to 1, *+ GH calibration* the calibrated twin (same patient and seed, "
+             "`--calibrate-shoulder`) as drawn; *all together* the twin with delay and gain; *delay + "
+             "gain* both without the twin. Nothing is taken from the latent field."]
+    if n_uncal:
+        notes += ["", f"{n_uncal} calibrated twin(s) carry no calibration (`gh_calibration` null): they ran "
+                  "without one, so there *+ GH calibration* is the raw trial again."]
+    if n_notwin:
+        notes += ["", f"{n_notwin} raw trial(s) without a calibrated twin (no GH step, no *all together*)."]
+    if unpaired:
+        notes += ["", f"{len(unpaired)} calibrated twin(s) without their raw trial (not scored): "
+                  + ", ".join(f"`{_rel(s, directory)}`" for s in unpaired)]
+    over = [(r["file"], r["over_corrected"]) for r in rows if r["over_corrected"]]
+    if over:
+        notes += ["", f"Trials with a corrected error below their floor: {len(over)} of {len(rows)} "
+                  "(`over_corrected` in recovery.csv)."]
+    loc = ["", "Along-path location error of the presses against what the patient felt (`felt_intensity`; "
+           "DESIGN.md section 5, deg, mean over trials), raw -> with the familiarisation delay removed:", "",
+           "| task | location error raw | with delay removed |", "|---|---|---|"]
+    loc += [f"| {t['task']} | {f3(t['location_error_deg_mean'])} | {f3(t['location_error_delay_deg_mean'])} |"
+            for t in table]
+    return "\n".join(lines + notes + loc) + "\n"
 
 
 # --------------------------------------------------------------------------- the command
@@ -648,6 +930,11 @@ def analyze(directory, out, fig4=None, delay_source="fam", stream=None):
         return report
     out.mkdir(parents=True, exist_ok=True)
 
+    # A simulated patient answers their own latent field, not the task's reference: their
+    # trials never enter Table I's rows (reported apart, `analyze_recovery`).
+    patients = [s for s in sessions if _is_patient(s)]
+    report.patients = [s.path for s in patients]
+    sessions = [s for s in sessions if not _is_patient(s)]
     fam = _fam_info([s for s in sessions if s.metadata.get("familiarisation")])
     report.other = [s.path for s in sessions if not _has_reference(s)]
     groups, report.splits = _task_rows([s for s in sessions if _has_reference(s)])
@@ -675,7 +962,18 @@ def analyze(directory, out, fig4=None, delay_source="fam", stream=None):
             print(f"analyze: --fig4: no session file matches {' '.join(fig4)}", file=err)
         for s in chosen:
             report.files += write_fig4(s, out / "fig4")
-    report.files.append(_write_report_md(report, md, delay_source, directory))
+    recovery_text = ""
+    if patients:
+        report.recovery, report.recovery_table, report.unpaired_twins, shown = analyze_recovery(
+            patients, directory, out, err)
+        report.files.append(_write_csv(out / "recovery.csv", RECOVERY_COLUMNS, report.recovery))
+        report.files.append(_write_csv(out / "recovery_tasks.csv", RECOVERY_TABLE_COLUMNS, report.recovery_table))
+        recovery_text = recovery_md(report.recovery_table, report.recovery, report.unpaired_twins, directory)
+        report.files.append(_atomic_bytes(out / "recovery.md", (
+            "# Simulated patients: recovery of the latent field\n\n" + recovery_text).encode("utf-8")))
+        if shown is not None:
+            report.files += write_recovery_figure(shown, out)
+    report.files.append(_write_report_md(report, md, delay_source, directory, recovery_text))
     return report
 
 
@@ -772,10 +1070,12 @@ def _table_row(label, rs):
     return row
 
 
-def _write_report_md(report, table_md, delay_source, directory):
+def _write_report_md(report, table_md, delay_source, directory, recovery_text=""):
     lines = ["# Study report", "",
              f"{report.n_valid} valid session file(s): {len(report.trials)} trial(s) with a reference, "
-             f"{len(report.other)} without (familiarisation, free mode)."]
+             f"{len(report.other)} without (familiarisation, free mode)"
+             + (f", {len(report.patients)} of simulated patients (reported apart, below)." if report.patients
+                else ".")]
     if report.skipped:
         lines += ["", f"Skipped {len(report.skipped)} broken file(s):", ""]
         lines += [f"- {reason}" for _, reason in report.skipped]
@@ -842,6 +1142,11 @@ def _write_report_md(report, table_md, delay_source, directory):
             f"{f3(r['map_score_compensated_mean'])} / {f3(r['map_score_gain_corrected_mean'])} | "
             f"{f3(r['map_score_layer_mean'])} / {f3(r['map_score_layer_compensated_mean'])} / "
             f"{f3(r['map_score_layer_gain_corrected_mean'])} | {r['n_not_compensated']} |")
+    if recovery_text:
+        lines += ["", "## Simulated patients: recovery of the latent field", "",
+                  f"{len(report.recovery)} raw patient trial(s), kept out of Table I's rows. Per task, the "
+                  "waterfall of corrections (`recovery.md`, `recovery.csv` per trial, `recovery_tasks.csv`, "
+                  "`recovery.png`):", "", recovery_text]
     lines += ["", "## All columns (table1.csv)", "", table_md]
     lines += ["## Files", "", "- `table1.csv`, `table1.md`: the table above, every column",
               "- `delays.csv`: per trial: response delay, familiarisation delay and gain, raw and "
@@ -852,7 +1157,16 @@ def _write_report_md(report, table_md, delay_source, directory):
               "- `compensated/`: each trial as a full session file with its delay removed "
               "(`delay_compensation_s` in its metadata; map and scores rebuilt)",
               "- `gain_compensated/`: the same with the familiarisation gain divided out too "
-              "(`gain_compensation`)", ""]
+              "(`gain_compensation`)"]
+    if report.patients:
+        lines += ["- `recovery.md`, `recovery.csv`, `recovery_tasks.csv`: simulated patients' recovery "
+                  "errors, per trial and per task (the waterfall)",
+                  "- `recovery/<delay|gain|delay_gain|all>/`: each patient trial (for `all`, its calibrated "
+                  "twin) as a full session file with the corrections applied (`delay_compensation_s`, "
+                  "`gain_compensation`, `recovery_correction` in its metadata; `recovery` re-scored over "
+                  "the raw trial's region)",
+                  "- `recovery.png`/`.pdf`: one patient trial's latent field beside its drawn and corrected maps"]
+    lines += [""]
     return _atomic_bytes(report.out / "report.md", "\n".join(lines).encode("utf-8"))
 
 
@@ -868,7 +1182,8 @@ def run_analyze(directory, out, fig4=None, delay_source="fam", stream=None):
         print(f"bullet-therapy analyze: no valid session file under {directory}{what}", file=err)
         return EXIT_USAGE
     tasks = ",".join(r["task"] for r in report.table) or "none"
-    print(f"{report.out}: {len(report.trials)} trial(s) of task(s) {tasks} from {report.n_valid} valid "
+    apart = f" and {len(report.recovery)} patient trial(s)" if report.patients else ""
+    print(f"{report.out}: {len(report.trials)} trial(s) of task(s) {tasks}{apart} from {report.n_valid} valid "
           f"session file(s) ({len(report.skipped)} broken skipped) in {time.perf_counter() - wall0:.1f} s; "
           f"see {report.out / 'report.md'}")
     return EXIT_OK

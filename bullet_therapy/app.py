@@ -59,7 +59,9 @@ def run_trial(spec):
     if recovery:
         # a simulated patient does not follow the task's reference: the figure of merit is
         # how close the map comes to what they felt
-        scores = (f"recovery_error {recovery['error']:.3f}  recovery_floor {recovery['floor']:.3f}  "
+        def num(v):
+            return "-" if v is None else f"{v:.3f}"
+        scores = (f"recovery_error {num(recovery['error'])}  recovery_floor {num(recovery['floor'])}  "
                   f"patient {saved.metadata['patient']['name']}")
     else:
         scores = (f"intensity_score {float(arrays['intensity_score']):.3f}  map_score "

@@ -150,8 +150,11 @@ def build_parser():
 
     p = sub.add_parser("study", help="run a whole simulated study",
                        description="Familiarisation, then each task K times, for N simulated participants.")
-    p.add_argument("--participants", type=_positive_int, required=True, metavar="N",
-                   help="how many simulated participants (ids 01, 02, ...)")
+    p.add_argument("--participants", type=_nonneg_int, default=0, metavar="N",
+                   help="how many simulated participants (ids 01, 02, ...). Default: 0 (then give --patients)")
+    p.add_argument("--patients", type=_nonneg_int, default=0, metavar="N",
+                   help="how many simulated patients (P01, P02, ...; bullet_therapy.patient.COHORT): "
+                        "familiarisation, each task K times, then each again with --calibrate-shoulder. Default: 0")
     p.add_argument("--repetitions", type=_positive_int, required=True, metavar="K",
                    help="how many times each participant runs each task (the paper: 5)")
     p.add_argument("--tasks", default="A,B,C", help="comma-separated, run in this order. Default: A,B,C")
@@ -242,7 +245,7 @@ def _cmd_study(args):
     from .study import StudySpec, run_study
     return run_study(StudySpec(participants=args.participants, repetitions=args.repetitions,
                                out=args.out, tasks=args.tasks, seed=args.seed, audio=args.audio,
-                               side=args.side, jobs=args.jobs))
+                               side=args.side, jobs=args.jobs, patients=args.patients))
 
 
 def _cmd_analyze(args):

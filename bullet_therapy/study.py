@@ -20,6 +20,27 @@ made with another ``--seed``, ``--side`` or participant model is refused (exit 2
 
 ``--jobs J`` runs participants in J processes (multiprocessing, spawn start method: each
 process builds its own PyBullet worlds).
+
+Simulated patients (``--patients N``, with or without ``--participants``): N patients drawn
+by `patient.COHORT` ``.patients(N, seed, points of the study's tasks' paths)`` (fields,
+response parameters and GH offsets from the distributions its docstring states), each written
+as a patient file and listed with its parameters (and the cohort's distributions) in the
+manifest. Per patient, under ``DIR/sub-P01/``: a familiarisation presented as felt discomfort
+(its gain and delay are what the analysis corrects with), each task K times, and each task K
+times again with ``--calibrate-shoulder``, the same patient and seed (the *calibrated twin*,
+so that the GH calibration can be judged against the raw trial)::
+
+    DIR/patients/P01.json                      the patient (a `--patient` file)
+    DIR/sub-P01/sub-P01_task-fam_run-1.npz     familiarisation
+    DIR/sub-P01/sub-P01_task-A_run-1.npz ...   raw trials, runs 1..K
+    DIR/sub-P01/sub-P01_task-A_run-101.npz ... calibrated twins: run `CALIBRATED_RUN_OFFSET` + k
+
+A twin is run 100 + k so that names stay BIDS-like, sort after the raw runs and do not move
+when K changes; its metadata says what it is (``study.calibrated_twin`` true, ``study.twin_of``
+the raw trial's path, and the trial seed is the raw trial's). A calibration that fails (exit 2
+for a lone trial) does not stop the study: the twin is recorded as ``calibration_failed`` in
+the manifest, without a file, and tried again on resume. A patient's trial seeds are
+`patient_trial_seed`, another stream than the participants'.
 """
 
 from __future__ import annotations
@@ -34,6 +55,7 @@ import queue as queue_mod
 import sys
 import time
 import traceback
+import zlib
 from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
@@ -44,15 +66,20 @@ from . import __version__
 from .errors import EXIT_INTERNAL, EXIT_OK, BadInput, UsageError
 from .atomic import write_atomic
 from .participant import Cohort, ParticipantModel, participant_seed, trial_seed
+from .patient import COHORT
 from .progress import ProgressBar
 from .session_file import SessionFileError, read_session, session_path
 
 __all__ = ["MANIFEST_NAME", "MANIFEST_SCHEMA", "StudySpec", "TrialSpec", "trial_seed", "plan_study",
-           "run_study", "read_manifest"]
+           "plan_patients", "patient_trial_seed", "study_patients", "run_study", "read_manifest",
+           "CALIBRATED_RUN_OFFSET"]
 
 MANIFEST_NAME = "study.json"
 MANIFEST_SCHEMA = "bullet_therapy.study/1"
 FAMILIARISATION = "fam"
+#: A patient's calibrated twin of raw run k is run this + k (see the module docstring).
+CALIBRATED_RUN_OFFSET = 100
+PATIENTS_DIR = "patients"
 
 
 # --------------------------------------------------------------------------- the plan
@@ -69,11 +96,17 @@ class TrialSpec:
     seed: int
     task_sha256: str        # of the task file's text: a changed task is another trial
     rel_path: str           # file path relative to the study folder (POSIX)
+    patient: str | None = None      # a simulated patient's file, relative to the study folder
+    calibrate: bool = False         # a calibrated twin (--calibrate-shoulder)
+    twin_of: str | None = None      # the twin's raw trial (rel_path)
 
     def to_dict(self):
-        return {"participant": self.participant, "index": self.index, "task": self.task,
-                "label": self.label, "run": self.repetition, "seed": self.seed,
-                "task_sha256": self.task_sha256}
+        d = {"participant": self.participant, "index": self.index, "task": self.task,
+             "label": self.label, "run": self.repetition, "seed": self.seed,
+             "task_sha256": self.task_sha256}
+        if self.patient is not None:
+            d.update(patient=self.patient, calibrate_shoulder=self.calibrate, twin_of=self.twin_of)
+        return d
 
 
 def _task_text_hash(task):
@@ -139,6 +172,53 @@ def plan_study(participants, repetitions, tasks, seed, width=None):
     return plan
 
 
+def patient_trial_seed(study_seed, patient, task_label, repetition):
+    """The seed of a simulated patient's trial (patient number ``patient``, 1-based): like
+    `trial_seed`, from its own stream, so patient 1 and participant 1 never share a seed."""
+    label = zlib.crc32(str(task_label).encode("utf-8"))
+    ss = np.random.SeedSequence([int(study_seed), 0x9A71E47, int(patient), label, int(repetition)])
+    return int(ss.generate_state(1)[0])
+
+
+def study_patients(n, seed, tasks):
+    """The ``n`` simulated patients of a study seeded ``seed`` running ``tasks`` (a list of
+    ``(name, Task)``): `patient.COHORT` draws their clouds near the tasks' paths."""
+    if int(n) < 1:
+        return []
+    points = np.concatenate([task.path(1.0) for _, task in tasks])
+    return COHORT.patients(int(n), int(seed), points)
+
+
+def plan_patients(patients, repetitions, tasks, seed):
+    """Every trial of a study's simulated ``patients`` (`study_patients`) in running order:
+    per patient, familiarisation, each task ``repetitions`` times, then each task's
+    calibrated twins (run `CALIBRATED_RUN_OFFSET` + k, the raw trial's seed)."""
+    from .tasks import load_task
+
+    fam = load_task(FAMILIARISATION)
+    fam_hash = _task_text_hash(fam)
+    hashes = {name: _task_text_hash(task) for name, task in tasks}
+    plan = []
+    for k, patient in enumerate(patients, start=1):
+        pid = patient.name
+        pfile = f"{PATIENTS_DIR}/{pid}.json"
+
+        def rel(label, run):
+            return f"sub-{pid}/{session_path('.', pid, label, run).name}"
+
+        plan.append(TrialSpec(pid, k, FAMILIARISATION, fam.label, 1,
+                              patient_trial_seed(seed, k, fam.label, 1), fam_hash,
+                              rel(fam.label, 1), patient=pfile))
+        raw = [TrialSpec(pid, k, name, task.label, r, patient_trial_seed(seed, k, task.label, r),
+                         hashes[name], rel(task.label, r), patient=pfile)
+               for name, task in tasks for r in range(1, int(repetitions) + 1)]
+        plan += raw
+        plan += [TrialSpec(pid, k, s.task, s.label, CALIBRATED_RUN_OFFSET + s.repetition, s.seed,
+                           s.task_sha256, rel(s.label, CALIBRATED_RUN_OFFSET + s.repetition),
+                           patient=pfile, calibrate=True, twin_of=s.rel_path) for s in raw]
+    return plan
+
+
 # --------------------------------------------------------------------------- the manifest
 
 def _now():
@@ -194,9 +274,10 @@ def _aside(path):
     raise OSError(f"{path}: no free name to move it aside")
 
 
-def _check_existing(out_dir, spec, manifest_trials):
+def _check_existing(out_dir, spec, manifest_trials, patient=None):
     """``None`` if the trial's file is complete and valid and the manifest says it is this
-    trial; otherwise the reason it must be (re)done, or "missing"."""
+    trial (of the simulated ``patient``, a patient dict, for a patient's trial); otherwise the
+    reason it must be (re)done, or "missing"."""
     path = Path(out_dir) / spec.rel_path
     if not path.exists():
         return "missing"
@@ -215,6 +296,9 @@ def _check_existing(out_dir, spec, manifest_trials):
     if (str(meta.get("participant")) != spec.participant or meta.get("task") != spec.label
             or meta.get("run") != spec.repetition or meta.get("seed") != spec.seed):
         return "the file's metadata is of another trial"
+    if spec.patient is not None and (meta.get("patient") != patient
+                                     or bool((meta.get("study") or {}).get("calibrated_twin")) != spec.calibrate):
+        return "the file's metadata is of another patient or calibration"
     if entry.get("sha256") and entry["sha256"] != _sha256(path):
         return "its content differs from what the manifest recorded"
     return None
@@ -240,18 +324,35 @@ def _run_one(spec, job):
         moved = _aside(stale)
         print(f"study: {stale}: left by a run that did not finish; moved to {moved.name}, "
               "running the trial again", file=sys.stderr)
-    model = ParticipantModel.from_dict(job["models"][spec.participant])
-    extra = {"study": {"seed": job["seed"], "participant_index": spec.index,
-                       "participant_seed": participant_seed(job["seed"], spec.index),
-                       "repetition": spec.repetition, "trial_seed": spec.seed,
-                       "task_sha256": spec.task_sha256},
-             "participant_model": model.to_dict()}
-    trial_spec = TrialSpec(task=spec.task, participant=spec.participant, run=spec.repetition,
-                           seed=spec.seed, side=job["side"], audio=job["audio"], input="sim",
-                           out=str(sub_dir), extra=extra,
-                           notes=f"simulated study, participant {spec.index}, repetition {spec.repetition}")
+    if spec.patient is None:
+        model = ParticipantModel.from_dict(job["models"][spec.participant])
+        extra = {"study": {"seed": job["seed"], "participant_index": spec.index,
+                           "participant_seed": participant_seed(job["seed"], spec.index),
+                           "repetition": spec.repetition, "trial_seed": spec.seed,
+                           "task_sha256": spec.task_sha256},
+                 "participant_model": model.to_dict()}
+        trial_spec = TrialSpec(task=spec.task, participant=spec.participant, run=spec.repetition,
+                               seed=spec.seed, side=job["side"], audio=job["audio"], input="sim",
+                               out=str(sub_dir), extra=extra,
+                               notes=f"simulated study, participant {spec.index}, repetition {spec.repetition}")
+        source = SimInput(model, seed=spec.seed)
+    else:
+        # The patient presses through `inputs.PatientInput`, which Trial.open builds from the
+        # patient file (with the trial's seed); their true GH offset comes from the file too.
+        repetition = spec.repetition - (CALIBRATED_RUN_OFFSET if spec.calibrate else 0)
+        extra = {"study": {"seed": job["seed"], "patient_index": spec.index, "patient_file": spec.patient,
+                           "repetition": repetition, "trial_seed": spec.seed,
+                           "task_sha256": spec.task_sha256, "calibrated_twin": spec.calibrate,
+                           "twin_of": spec.twin_of}}
+        what = f"calibrated twin of {spec.twin_of}" if spec.calibrate else f"repetition {repetition}"
+        trial_spec = TrialSpec(task=spec.task, participant=spec.participant, run=spec.repetition,
+                               seed=spec.seed, side=job["side"], audio=job["audio"], input="sim",
+                               out=str(sub_dir), extra=extra, patient=str(out_dir / spec.patient),
+                               calibrate_shoulder=spec.calibrate,
+                               notes=f"simulated study, patient {spec.participant}, {what}")
+        source = None
     wall0 = time.perf_counter()
-    trial = Trial.open(trial_spec, source=SimInput(model, seed=spec.seed), accelerated_audio_note=False)
+    trial = Trial.open(trial_spec, source=source, accelerated_audio_note=False)
     try:
         trial.begin()
         trial.run()
@@ -262,14 +363,22 @@ def _run_one(spec, job):
     if Path(written).resolve() != path.resolve():
         raise RuntimeError(f"{spec.rel_path}: the trial was saved as {written}")
     has_ref = bool(np.any(np.isfinite(arrays["reference_intensity"])))
+    # A patient answers what they feel, not the task's reference: their delay is against that.
+    ref_i = arrays["felt_intensity"] if spec.patient is not None else arrays["reference_intensity"]
+    if spec.patient is not None:
+        has_ref = bool(np.any(np.isfinite(ref_i))) and "familiarisation" not in metadata
     entry = {**spec.to_dict(), "file": spec.rel_path, "status": "done", "finished_at": _now(),
              "wall_s": round(time.perf_counter() - wall0, 3), "sha256": _sha256(path),
              "n_samples": int(len(arrays["t"])),
              "intensity_score": _finite_or_none(arrays["intensity_score"]),
              "map_score": _finite_or_none(arrays["map_score"]),
              "map_score_layer": _finite_or_none(arrays["map_score_layer"]),
-             "delay_s": _finite_or_none(response_delay(arrays["t"], arrays["reference_intensity"],
-                                                       arrays["intensity"])) if has_ref else None}
+             "delay_s": _finite_or_none(response_delay(arrays["t"], ref_i, arrays["intensity"]))
+             if has_ref else None}
+    if "recovery" in metadata:
+        entry["recovery"] = metadata["recovery"]
+    if spec.calibrate:
+        entry["gh_calibration"] = metadata.get("gh_calibration")
     if "familiarisation" in metadata:
         fam = metadata["familiarisation"]
         entry["familiarisation"] = {"gain": _finite_or_none(fam.get("gain")),
@@ -288,9 +397,20 @@ def _run_participant(specs, job, report):
         reports.append((kind, payload))
         report(kind, payload)
 
+    from .gh_calibration import CalibrationError
+
     for spec in specs:
         try:
             entry = _run_one(spec, job)
+        except CalibrationError as e:
+            if not spec.calibrate:
+                say("bad_input", {"file": spec.rel_path, "message": str(e)})
+                break
+            # a twin whose calibration is refused is a result (that patient's shoulder could
+            # not be fitted), not a broken study: recorded, and tried again on resume
+            say("done", {**spec.to_dict(), "file": spec.rel_path, "status": "calibration_failed",
+                         "finished_at": _now(), "message": str(e)})
+            continue
         except BadInput as e:
             say("bad_input", {"file": spec.rel_path, "message": str(e)})
             break
@@ -388,12 +508,15 @@ class StudySpec:
     audio: str = "none"
     side: str = "left"
     jobs: int = 1
+    patients: int = 0
 
 
 def _command_line(args):
     parts = ["bullet-therapy", "study", "--participants", str(args.participants), "--repetitions",
              str(args.repetitions), "--tasks", str(args.tasks), "--out", str(args.out), "--seed",
              str(args.seed), "--audio", str(args.audio), "--side", str(args.side), "--jobs", str(args.jobs)]
+    if int(getattr(args, "patients", 0) or 0):
+        parts[4:4] = ["--patients", str(args.patients)]
     return " ".join(parts)
 
 
@@ -406,14 +529,21 @@ def run_study(args, stream=None):
     (stderr).
     """
     err = stream or sys.stderr
-    n = int(args.participants)
+    n = int(args.participants or 0)
+    n_patients = int(getattr(args, "patients", 0) or 0)
     k = int(args.repetitions)
     seed = int(getattr(args, "seed", 0) or 0)
     side = getattr(args, "side", "left") or "left"
     jobs = max(1, int(getattr(args, "jobs", 1) or 1))
     audio = _resolve_study_audio(getattr(args, "audio", "none") or "none")
-    if n < 1 or k < 1:
-        raise UsageError("bullet-therapy study: --participants and --repetitions must be >= 1")
+    if n < 0 or n_patients < 0 or (n < 1 and n_patients < 1):
+        raise UsageError("bullet-therapy study: --participants / --patients: give at least one participant "
+                         "or patient (each a whole number >= 0)")
+    if k < 1:
+        raise UsageError("bullet-therapy study: --repetitions must be >= 1")
+    if n_patients and k >= CALIBRATED_RUN_OFFSET:
+        raise UsageError(f"bullet-therapy study: --repetitions: at most {CALIBRATED_RUN_OFFSET - 1} with "
+                         f"--patients (calibrated twins are runs {CALIBRATED_RUN_OFFSET + 1} and up)")
     if side not in ("left", "right"):
         raise UsageError(f"bullet-therapy study: --side: expected left or right, got {side!r}")
     tasks = _load_tasks(args.tasks)
@@ -426,9 +556,12 @@ def run_study(args, stream=None):
     manifest = read_manifest(out)
     width = _id_width(n, manifest)
     plan = plan_study(n, k, tasks, seed, width)
+    drawn = study_patients(n_patients, seed, tasks)
+    patients = {p.name: p.to_dict() for p in drawn}
+    plan += plan_patients(drawn, k, tasks, seed)
     models = {}
     for spec in plan:
-        if spec.participant not in models:
+        if spec.patient is None and spec.participant not in models:
             models[spec.participant] = cohort.model(spec.index).to_dict()
 
     if manifest is not None:
@@ -442,29 +575,53 @@ def run_study(args, stream=None):
                 raise UsageError(f"bullet-therapy study: {out}: participant {pid} was simulated with another "
                                  f"participant model (bullet_therapy {manifest.get('version', '?')}); "
                                  "use another --out")
+        for pid, rec in manifest.get("patients", {}).items():
+            if pid in patients and rec.get("patient") != patients[pid]:
+                raise UsageError(f"bullet-therapy study: {out}: patient {pid} was drawn otherwise (another "
+                                 f"--tasks, or bullet_therapy {manifest.get('version', '?')}); use the same "
+                                 "--tasks to resume it, or another --out")
     else:
         manifest = {"schema": MANIFEST_SCHEMA, "created_at": _now(), "participants": {}, "trials": {},
                     "invocations": []}
+    options = {"participants": n, "repetitions": k, "tasks": [name for name, _ in tasks],
+               "seed": seed, "audio": audio, "side": side, "jobs": jobs}
+    seeds = ("trial seed = bullet_therapy.study.trial_seed(seed, participant, task label, "
+             "repetition); participant model = bullet_therapy.participant.Cohort(seed).model(participant)")
+    if n_patients:
+        options["patients"] = n_patients
+        seeds += ("; patients = bullet_therapy.study.study_patients(n, seed, tasks); a patient's trial seed = "
+                  "bullet_therapy.study.patient_trial_seed(seed, patient, task label, repetition), its "
+                  f"calibrated twin (run {CALIBRATED_RUN_OFFSET} + repetition) the same seed")
+        manifest["patient_cohort"] = COHORT.to_dict()
     manifest.update({
         "version": __version__, "updated_at": _now(), "command": _command_line(args),
-        "options": {"participants": n, "repetitions": k, "tasks": [name for name, _ in tasks],
-                    "seed": seed, "audio": audio, "side": side, "jobs": jobs},
-        "population": cohort.population.to_dict(),
-        "seeds": "trial seed = bullet_therapy.study.trial_seed(seed, participant, task label, "
-                 "repetition); participant model = bullet_therapy.participant.Cohort(seed).model(participant)",
+        "options": options, "population": cohort.population.to_dict(), "seeds": seeds,
     })
     manifest.setdefault("invocations", []).append({"at": _now(), "command": _command_line(args)})
     for spec in plan:
-        if spec.participant not in manifest["participants"]:
+        if spec.patient is None and spec.participant not in manifest["participants"]:
             manifest["participants"][spec.participant] = {
                 "index": spec.index, "seed": participant_seed(seed, spec.index),
                 "model": models[spec.participant]}
+    for index, (pid, patient) in enumerate(patients.items(), start=1):
+        manifest.setdefault("patients", {}).setdefault(pid, {
+            "index": index, "file": f"{PATIENTS_DIR}/{pid}.json", "patient": patient})
+        # the file the trials read: (re)written when missing or not the patient drawn
+        pfile = out / PATIENTS_DIR / f"{pid}.json"
+        text = json.dumps(patient, indent=1) + "\n"
+        try:
+            same = pfile.read_text(encoding="utf-8") == text
+        except OSError:
+            same = False
+        if not same:
+            pfile.parent.mkdir(parents=True, exist_ok=True)
+            write_atomic(pfile, text)
     trials = manifest["trials"]
 
     # What is already done, what must be (re)done.
     pending, kept = [], 0
     for spec in plan:
-        reason = _check_existing(out, spec, trials)
+        reason = _check_existing(out, spec, trials, patients.get(spec.participant) if spec.patient else None)
         if reason is None:
             kept += 1
             continue
@@ -521,6 +678,9 @@ def run_study(args, stream=None):
         print("bullet-therapy: internal error (a bug: please report it with the lines above)", file=err)
         return EXIT_INTERNAL
     ran = len(pending)
-    print(f"{out}: {len(plan)} trials of {n} participant(s) ({ran} run, {kept} kept) in {wall:.1f} s; "
+    who = f"{n} participant(s)" + (f" and {n_patients} patient(s)" if n_patients else "")
+    failed = sum(trials[s.rel_path].get("status") == "calibration_failed" for s in pending)
+    note = f", {failed} calibrated twin(s) whose calibration was refused" if failed else ""
+    print(f"{out}: {len(plan)} trials of {who} ({ran} run, {kept} kept{note}) in {wall:.1f} s; "
           f"manifest {out / MANIFEST_NAME}")
     return EXIT_OK
