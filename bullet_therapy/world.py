@@ -12,10 +12,12 @@ end-effector-to-elbow tie), runs it at 1 kHz under torque control and offers thr
   moves their own arm along a scripted path with their own joint torques;
 - ``hold``: impedance about the flange pose at the moment the mode was entered.
 
-The shoulder state is estimated from the robot's joint encoders through the robot's own
-numpy kinematics (:mod:`bullet_therapy.iiwa`), the brace tie and
-:func:`bullet_therapy.shoulder.shoulder_state` with the GH centre where the placement says it
-is; the human model only supplies the ground truth.
+The shoulder state is estimated from the robot's joint encoders (optionally noisy:
+``encoder_noise_deg``) through the robot's own numpy kinematics (:mod:`bullet_therapy.iiwa`),
+the brace tie and :func:`bullet_therapy.shoulder.shoulder_state` with the GH centre where the
+placement says it is, or where :meth:`TherapyWorld.calibrate_shoulder` found it (a SCoRE fit,
+:mod:`bullet_therapy.gh_calibration`, of the flange poses during a slow motion about the start
+pose); the human model only supplies the ground truth.
 
 >>> w = TherapyWorld(side="left")                              # doctest: +SKIP
 >>> w.check_path([[0, 0, 90], [0, 90, 90]])                    # doctest: +SKIP
@@ -38,9 +40,13 @@ import numpy as np
 from . import iiwa
 from .impedance import (arm_support_wrench, damping_from_ratio, damping_unit_mass, stiffness,
                         task_inertia, velocity_limit_torque)
+from .gh_calibration import (AMPLITUDE_DEG, CALIBRATION_SPEED_DEG_S, MIN_AMPLITUDE_DEG, CalibrationError,
+                             calibration_waypoints, check_calibration, score_fit)
 from .reachability import (MARGIN_DEG, Placement, UnreachableError, check_path as _check_path,
                            densify, flange_pose)
-from .shoulder import BraceTie, UPPER_ARM_M, check_state, elbow_pose, shoulder_state
+from .shoulder import (BraceTie, RANGES_DEG, UPPER_ARM_M, check_state, elbow_pose, shoulder_frame_to_asl,
+                       shoulder_state)
+from .tasks import Task
 
 
 class _Silenced:
@@ -151,8 +157,8 @@ def _load_egl(cid, keep_software=False):
     return gl if plugin >= 0 else None
 
 
-__all__ = ["TherapyWorld", "Placement", "UnreachableError", "HumanArm", "ControllerParams",
-           "human_urdf_text", "write_human_urdfs", "assets_dir", "MODES"]
+__all__ = ["TherapyWorld", "ShoulderCalibration", "CalibrationError", "Placement", "UnreachableError",
+           "HumanArm", "ControllerParams", "human_urdf_text", "write_human_urdfs", "assets_dir", "MODES"]
 
 MODES = ("therapy", "compliant", "hold")
 DT = 0.001
@@ -413,17 +419,40 @@ class TherapyWorld:
     human : HumanArm or None
         The simulated person's arm (true geometry, passive properties, muscles, GH offset).
     controller : ControllerParams or None
+    encoder_noise_deg : float
+        Standard deviation (deg) of Gaussian noise on every joint angle the robot *reads* for
+        estimation and calibration (:meth:`estimate`, :meth:`calibrate_shoulder`), drawn anew
+        at each reading from ``noise_seed``. The 1 kHz control loop reads the clean values: at
+        400 N/m a sub-millimetre jitter is a fraction of a newton, and drawing noise every 1 ms
+        would cost the step. Off (0) by default.
+    noise_seed : int
+    true_tie : BraceTie or None
+        The brace as it is really clamped (the simulation's constraint), when it differs from
+        ``tie``, the robot's assumption (e.g. a mounting angle a few degrees off); None: ``tie``.
+    gh_motion : callable or None
+        Simulation of a GH centre that moves with the arm: ``gh_motion(alpha_true_deg) ->
+        (3,)`` m, shoulder frame, added to ``human.gh_offset_m``. The thorax (the fixed base
+        of the person) is moved kinematically to it every 10 ms.
     """
 
     def __init__(self, side="left", placement=None, tie=BraceTie(), upper_arm_m=UPPER_ARM_M,
                  gui=False, seed=0, human=None, controller=None, start_deg=(0.0, 0.0, 90.0), panels=False,
-                 profile=False, solver="dantzig", solver_iterations=10, renderer="tiny"):
+                 profile=False, solver="dantzig", solver_iterations=10, renderer="tiny",
+                 encoder_noise_deg=0.0, noise_seed=0, true_tie=None, gh_motion=None):
         if side not in ("left", "right"):
             raise ValueError(f"side: expected 'left' or 'right', got {side!r}")
         self.side = side
         self.placement = Placement.default(side) if placement is None else placement
         self.tie = tie
+        self.true_tie = tie if true_tie is None else true_tie
         self.L = float(upper_arm_m)
+        if not (encoder_noise_deg >= 0 and math.isfinite(encoder_noise_deg)):
+            raise ValueError(f"encoder_noise_deg: must be >= 0 and finite, got {encoder_noise_deg!r}")
+        self.encoder_noise_deg = float(encoder_noise_deg)
+        self._noise_rad = math.radians(self.encoder_noise_deg)
+        self._rng = np.random.default_rng(noise_seed)
+        self._gh_motion = gh_motion
+        self.gh_fit = None              # the last accepted calibration: (GHFit, motion s)
         self.human = HumanArm.with_elbow_distance(self.L) if human is None else human
         self.params = ControllerParams() if controller is None else controller
         self.seed = int(seed)
@@ -476,12 +505,18 @@ class TherapyWorld:
             hpath = Path(self._tmpdir.name) / f"human_{side}.urdf"
             hpath.write_text(text)
         R_pl = self.placement.R
-        self._gh_true = self.placement.p + R_pl @ np.asarray(self.human.gh_offset_m, dtype=float)
-        self.body = p.loadURDF(str(hpath), list(self._gh_true), _quat_from_matrix(R_pl), useFixedBase=True,
+        self._gh_placed = self.placement.p + R_pl @ np.asarray(self.human.gh_offset_m, dtype=float)
+        self._gh_true = self._gh_placed.copy()
+        self._body_quat = _quat_from_matrix(R_pl)
+        self.body = p.loadURDF(str(hpath), list(self._gh_true), self._body_quat, useFixedBase=True,
                                flags=p.URDF_USE_INERTIA_FROM_FILE, physicsClientId=c)
+        # PyBullet places a base by its centre of mass, not by its link frame (the GH centre)
+        self._base_com = np.array(p.getBasePositionAndOrientation(self.body, physicsClientId=c)[0]) - self._gh_true
 
         self._rj = list(range(7))
         self._hj = [_H_PE, _H_SE, _H_AR]
+        self._facing_true = self.placement.facing_deg
+        self._R_pl_true = R_pl
         # default velocity motors off: torque control only (robot and human)
         p.setJointMotorControlArray(self.robot, self._rj, p.VELOCITY_CONTROL, forces=[0.0] * 7, physicsClientId=c)
         p.setJointMotorControlArray(self.body, self._hj, p.VELOCITY_CONTROL, forces=[0.0] * 3, physicsClientId=c)
@@ -512,10 +547,7 @@ class TherapyWorld:
         if self.params.pose not in ("taylor", "exact"):
             raise ValueError(f"controller.pose: expected 'taylor' or 'exact', got {self.params.pose!r}")
         self._taylor = self.params.pose == "taylor"
-        nominal = HumanArm.with_elbow_distance(self.L)
-        self._arm_model = nominal.segments()  # what the robot assumes about the arm's load
-        self._arm_masses = np.array([m for m, _ in self._arm_model])
-        self._arm_coms = np.array([c_ for _, c_ in self._arm_model])
+        self._set_arm_model()
         self._q_path_start = None
         self._path = None  # (dense states, joint path) of the last checked path
         self._path_idx = 0
@@ -530,6 +562,7 @@ class TherapyWorld:
 
         # put everything at the start pose and tie the brace
         alpha0 = check_state(start_deg, what="start state")
+        self._move_thorax(alpha0)
         q0 = self._solve(alpha0)
         self._reset_pose(alpha0, q0)
         self._tie_brace()
@@ -562,8 +595,34 @@ class TherapyWorld:
 
     def _true_flange_pose(self, alpha):
         """Flange pose (base frame) that puts the simulated arm at alpha (true geometry)."""
-        pl = Placement(tuple(self._gh_true), self.placement.facing_deg)
-        return flange_pose(alpha, self.side, pl, self.tie, self.human.elbow_distance_m)
+        pl = Placement(tuple(self._gh_true), self._facing_true)
+        return flange_pose(alpha, self.side, pl, self.true_tie, self.human.elbow_distance_m)
+
+    def _move_thorax(self, alpha_deg):
+        """With ``gh_motion``: put the person's thorax (and so their true GH centre) where the
+        model says it is at the true state ``alpha_deg``. A kinematic drive of the fixed base
+        (PyBullet moves a fixed base only by a reset; the brace constraint then takes the arm
+        and the robot along within a step)."""
+        if self._gh_motion is None:
+            return
+        off = np.asarray(self._gh_motion(np.asarray(alpha_deg, dtype=float)), dtype=float).reshape(3)
+        self._gh_true = self._gh_placed + self._R_pl_true @ off
+        p.resetBasePositionAndOrientation(self.body, (self._gh_true + self._base_com).tolist(), self._body_quat,
+                                          physicsClientId=self.cid)
+
+    def _set_arm_model(self):
+        """What the robot assumes about the arm's load: the nominal segments for its L."""
+        self._arm_model = HumanArm.with_elbow_distance(self.L).segments()
+        self._arm_masses = np.array([m for m, _ in self._arm_model])
+        self._arm_coms = np.array([c_ for _, c_ in self._arm_model])
+
+    def _read_encoders(self):
+        """The joint angles (rad) as the robot reads them for estimation and calibration:
+        the simulator's, plus ``encoder_noise_deg`` of Gaussian noise."""
+        q, _ = self._robot_state()
+        if self._noise_rad:
+            q = q + self._rng.normal(0.0, self._noise_rad, 7)
+        return q
 
     def _reset_pose(self, alpha, q):
         c = self.cid
@@ -586,8 +645,8 @@ class TherapyWorld:
         elbow_in_forearm = np.array([0.0, -self.human.brace_offset_m, 0.0])
         self.constraint = p.createConstraint(
             self.robot, iiwa.FLANGE_LINK, self.body, _H_FOREARM, p.JOINT_FIXED, [0, 0, 0],
-            list(np.asarray(self.tie.offset_m, float) - fl_com), list(elbow_in_forearm - c_f_local),
-            _quat_from_matrix(self.tie.ee_R_elbow), [0, 0, 0, 1], physicsClientId=c)
+            list(np.asarray(self.true_tie.offset_m, float) - fl_com), list(elbow_in_forearm - c_f_local),
+            _quat_from_matrix(self.true_tie.ee_R_elbow), [0, 0, 0, 1], physicsClientId=c)
         p.changeConstraint(self.constraint, maxForce=5000.0, physicsClientId=c)
 
     def _init_state(self, alpha, q):
@@ -706,7 +765,9 @@ class TherapyWorld:
         G[:, 3:6] = JT[:, 3:] * Kd[3:]
         G[:, 6:12] = -JT @ Dm
         G[:, 12:19] = -PN * N
-        G[:, 19:26] = -self._DN * N
+        # compliant (paper Sec. III-C): every impedance parameter 0, the null-space damping too
+        DN = 0.0 if compliant else self._DN
+        G[:, 19:26] = -DN * N
         self._G = G
         self._JTK = JT * Kd
         self._JTD = JT @ Dm
@@ -726,7 +787,7 @@ class TherapyWorld:
         JTK, JTD = self._JTK, self._JTD
         Gt = np.empty((7, 15))
         Gt[:, :7] = -JTK @ J - PN * N
-        Gt[:, 7:14] = -JTD @ J - self._DN * N
+        Gt[:, 7:14] = -JTD @ J - DN * N
         Gt[:, 14] = JTK @ twist
         self._Gt = Gt
         self._ct = JTK @ (e0 + J @ q0) + JTD @ twist + self._c_base
@@ -743,6 +804,8 @@ class TherapyWorld:
         c = self.cid
         hst = p.getJointStates(self.body, self._hj, physicsClientId=c)
         hq = [s_[0] for s_ in hst]
+        if self._gh_motion is not None:
+            self._move_thorax([math.degrees(hq[2]), math.degrees(hq[0]), math.degrees(hq[1])])
         hk, hr = self._hk_l, self._hrest_l
         tau_h = [-hk[i] * (hq[i] - hr[i]) for i in range(3)]
         if self._mode == "compliant":
@@ -841,6 +904,7 @@ class TherapyWorld:
         world settle for ``duration_s`` under the current mode's control with a still
         reference. Resets the step statistics; not logged."""
         alpha = check_state(alpha_deg, what="settle state")
+        self._move_thorax(alpha)
         q = self._solve(alpha)
         self._path_idx = 0
         self._reset_pose(alpha, q)
@@ -877,11 +941,91 @@ class TherapyWorld:
         return np.array(self._gh, dtype=float)
 
     @property
+    def gh_calibration(self):
+        """The session metadata's ``gh_calibration`` (DESIGN.md section 3): ``{center_m,
+        residual_mm, method, motion_s}`` of the last accepted calibration, or None."""
+        return None if self.gh_fit is None else self.gh_fit[0].to_metadata(self.gh_fit[1])
+
+    @property
     def gh_offset_mm(self):
-        """The simulated person's true GH offset from the assumed centre (anterior, superior,
-        lateral; mm), or None when there is none."""
+        """The simulated person's true GH offset from the centre the placement assumes
+        (anterior, superior, lateral; mm: lateral is -z of the shoulder frame for the left arm,
+        +z for the right), or None when there is none. A calibration does not change it."""
         off = np.asarray(self.human.gh_offset_m, dtype=float)
-        return None if not np.any(off) else 1000.0 * off
+        return None if not np.any(off) else 1000.0 * shoulder_frame_to_asl(off, self.side)
+
+    def set_gh_center(self, center_m, upper_arm_m=None):
+        """Use ``center_m`` (robot base frame, m) as the GH centre from now on, everywhere the
+        robot assumes one: the estimator, the reference mapping (shoulder state -> flange pose),
+        the arm-load feed-forward, the next :meth:`check_path` (so the reachability check must
+        run again: the joint path checked before is dropped), the camera and `gh_center_m`.
+        The simulated person's true centre does not move.
+
+        ``upper_arm_m``: also replace L, the GH-centre-to-elbow-frame distance of the reference
+        mapping and the arm-load model. A calibration passes the distance it measured (the
+        fitted centre in the flange frame, less the tie's offset): with the nominal L the
+        reference puts the flange off the sphere the real elbow moves on, and the impedance
+        presses the arm along the humerus (400 N/m x 2 cm = 8 N) for nothing. The estimate does
+        not depend on L (it uses the direction from the centre to the elbow). None keeps L.
+        """
+        c = np.asarray(center_m, dtype=float).reshape(3)
+        if not np.all(np.isfinite(c)):
+            raise ValueError(f"set_gh_center: centre must be finite, got {c.tolist()}")
+        if upper_arm_m is not None:
+            if not (math.isfinite(upper_arm_m) and upper_arm_m > 0):
+                raise ValueError(f"set_gh_center: upper_arm_m must be positive, got {upper_arm_m!r}")
+            self.L = float(upper_arm_m)
+            self._set_arm_model()
+        self.placement = Placement(tuple(float(v) for v in c), self.placement.facing_deg)
+        self._gh = c.copy()
+        self._q_path_start = None
+        self._path = None
+        self._path_idx = 0
+        if self._mode == "therapy":
+            self._set_reference(self._alpha_ref, self._alpha_ref_vel)
+        self._slow_update()
+
+    def calibration(self, start_deg=(0.0, 0.0, 90.0), rom_deg=None, amplitude_deg=AMPLITUDE_DEG,
+                    speed_deg_s=CALIBRATION_SPEED_DEG_S, t_s=0.01):
+        """Begin a shoulder calibration (:class:`ShoulderCalibration`): for a driver that runs
+        it piece by piece (the GUI, paced by the wall clock). :meth:`calibrate_shoulder` runs
+        one to the end."""
+        return ShoulderCalibration(self, start_deg, rom_deg, amplitude_deg, speed_deg_s, t_s)
+
+    def calibrate_shoulder(self, start_deg=(0.0, 0.0, 90.0), rom_deg=None, amplitude_deg=AMPLITUDE_DEG,
+                           speed_deg_s=CALIBRATION_SPEED_DEG_S, t_s=0.01, check=True, on_sample=None,
+                           progress=None):
+        """Fit the patient's GH centre with a slow robot motion about ``start_deg``, and use it.
+
+        In therapy mode the robot moves the braced arm along
+        :func:`bullet_therapy.gh_calibration.calibration_waypoints` (within ``rom_deg``,
+        ``((lo, hi),) * 3`` for [AR, PE, SE], default the anatomical ranges), checked for
+        reachability first (if the motion of ``amplitude_deg`` is not reachable, one of
+        10 deg is tried); every ``t_s`` it records the flange pose from its own encoders
+        (with their noise) through its own forward kinematics. The SCoRE fit
+        (:func:`bullet_therapy.gh_calibration.score_fit`) needs neither the upper-arm length
+        nor the brace offset. With ``check``, :func:`check_calibration` refuses inconsistent
+        data (:class:`CalibrationError`; the centre is then left as it was). An accepted fit
+        goes to :meth:`set_gh_center` with the fitted distance as L. Either way the arm is
+        settled back at the start pose (not logged: nothing is) in the mode it was in.
+
+        ``on_sample(calibration)`` is called every sample (a driver's safety monitor may raise
+        from it to abort); ``progress(fraction)`` now and then. Returns ``(fit, motion_s)``.
+        """
+        cal = self.calibration(start_deg, rom_deg, amplitude_deg, speed_deg_s, t_s)
+        try:
+            n = 0
+            while not cal.done:
+                cal.advance(1)
+                n += 1
+                if on_sample is not None:
+                    on_sample(cal)
+                if progress is not None and n % 100 == 0:
+                    progress(cal.progress)
+        except BaseException:
+            cal.abort()
+            raise
+        return cal.finish(check=check)
 
     def _hold_here(self):
         q, _ = self._robot_state()
@@ -1012,14 +1156,16 @@ class TherapyWorld:
                 self._n_saturated += 1
 
     def joint_positions(self):
-        """Robot joint encoder values (rad)."""
+        """Robot joint encoder values (rad), without the encoder noise (the simulator's)."""
         return self._robot_state()[0]
 
     def estimate(self):
         """Estimated shoulder state [AR, PE, SE] deg: robot encoders -> own FK
         (:func:`bullet_therapy.iiwa.fk`) -> brace tie -> shoulder frame (GH centre where the
-        placement puts it) -> :func:`bullet_therapy.shoulder.shoulder_state`."""
-        q, _ = self._robot_state()
+        placement puts it, or where :meth:`set_gh_center` put it) ->
+        :func:`bullet_therapy.shoulder.shoulder_state`. The encoders carry
+        ``encoder_noise_deg`` of noise."""
+        q = self._read_encoders()
         p_f, R_f = iiwa.fk(q)
         p_e = p_f + R_f @ self._off if self._has_off else p_f
         R_e = R_f @ self._E
@@ -1058,7 +1204,7 @@ class TherapyWorld:
         flange's elbow frame and the arm's elbow frame."""
         ls = p.getLinkState(self.robot, iiwa.FLANGE_LINK, computeForwardKinematics=1, physicsClientId=self.cid)
         R_f = np.array(p.getMatrixFromQuaternion(ls[5])).reshape(3, 3)
-        p_e, R_e = self.tie.elbow_from_ee(np.array(ls[4]), R_f)
+        p_e, R_e = self.true_tie.elbow_from_ee(np.array(ls[4]), R_f)
         hs = p.getLinkState(self.body, _H_FOREARM, computeForwardKinematics=1, physicsClientId=self.cid)
         R_h = np.array(p.getMatrixFromQuaternion(hs[5])).reshape(3, 3)
         p_h = np.array(hs[4]) + R_h @ np.array([0.0, -self.human.brace_offset_m, 0.0])
@@ -1177,6 +1323,118 @@ class TherapyWorld:
             self.close()
         except Exception:
             pass
+
+
+class ShoulderCalibration:
+    """One calibration motion of :meth:`TherapyWorld.calibrate_shoulder`, run piece by piece:
+    `advance` until `done`, then `finish` (fit, check, use the centre, settle back). Built by
+    :meth:`TherapyWorld.calibration`, which checks the motion's reachability and settles the
+    arm at the start pose.
+
+    Attributes: ``waypoints_deg`` (the motion), ``task`` (its timing, a
+    :class:`bullet_therapy.tasks.Task`), ``motion_s`` (its length), ``t`` (time into it).
+    """
+
+    def __init__(self, world, start_deg, rom_deg, amplitude_deg, speed_deg_s, t_s):
+        self.world = w = world
+        self.start_deg = check_state(start_deg, what="calibration start state")
+        rom = RANGES_DEG if rom_deg is None else rom_deg
+        lo, hi = np.array([r[0] for r in rom], float), np.array([r[1] for r in rom], float)
+        self.n_sub = int(round(t_s / DT))
+        if self.n_sub < 1:
+            raise ValueError(f"t_s: must be at least the 1 ms physics step, got {t_s!r}")
+        self._mode0 = w.mode
+        w.set_mode("therapy")
+        err = None
+        for amp in dict.fromkeys((float(amplitude_deg), min(float(amplitude_deg), MIN_AMPLITUDE_DEG))):
+            wp = calibration_waypoints(self.start_deg, lo, hi, amp)
+            task = Task("calibration", self.start_deg, wp, speed_deg_s, rom_deg=tuple(zip(lo, hi)))
+            try:
+                w.check_path(task.path())
+                break
+            except UnreachableError as e:
+                err = e
+        else:
+            w.set_mode(self._mode0)
+            raise UnreachableError(f"shoulder calibration motion: {err}", err.index, err.state_deg,
+                                   err.margin_deg)
+        self.amplitude_deg = amp
+        self.waypoints_deg = wp
+        self.task = task
+        self.motion_s = task.path_duration_s
+        w.settle(self.start_deg)
+        self._table = task.reference(DT * np.arange(int(np.ceil(self.motion_s / DT)) + 2))
+        self._k = 0                       # physics steps so far
+        self._n_total = len(self._table[0]) - 1
+        self._R, self._p = [], []
+        self._record()
+        self.finished = False
+
+    @property
+    def t(self):
+        return self._k * DT
+
+    @property
+    def done(self):
+        return self._k >= self._n_total
+
+    @property
+    def progress(self):
+        return min(self._k / max(self._n_total, 1), 1.0)
+
+    def _record(self):
+        p_f, R_f = iiwa.fk(self.world._read_encoders())
+        self._p.append(p_f)
+        self._R.append(R_f)
+
+    def advance(self, n_samples=1):
+        """Run up to ``n_samples`` samples of the motion (``t_s`` of physics each), recording
+        the flange pose after each. Returns the samples run."""
+        w, (refs, rates) = self.world, self._table
+        ran = 0
+        while ran < n_samples and not self.done:
+            k1 = min(self._k + self.n_sub, self._n_total)
+            for k in range(self._k + 1, k1 + 1):
+                w.step(refs[k], rates[k])
+            self._k = k1
+            self._record()
+            ran += 1
+        return ran
+
+    def poses(self):
+        """The recorded flange poses: ``(R (N, 3, 3), p (N, 3))``, robot base frame."""
+        return np.array(self._R), np.array(self._p)
+
+    def fit(self):
+        """The SCoRE fit of the poses recorded so far."""
+        return score_fit(*self.poses())
+
+    def finish(self, check=True, **limits):
+        """Fit; with ``check`` refuse inconsistent data (:class:`CalibrationError`, ``limits``
+        go to :func:`check_calibration`); else use the centre (:meth:`TherapyWorld.set_gh_center`,
+        L the fitted distance to the elbow frame). Settles back at the start pose in the mode the
+        world was in. Returns ``(fit, motion_s)``."""
+        w = self.world
+        try:
+            fit = self.fit()
+            if check:
+                check_calibration(fit, **limits)
+            elbow_local = np.asarray(fit.center_local_m) - np.asarray(w.tie.offset_m, dtype=float)
+            w.set_gh_center(fit.center_m, upper_arm_m=float(np.linalg.norm(elbow_local)))
+            w.gh_fit = (fit, self.motion_s)
+        finally:
+            self.abort()
+        return fit, self.motion_s
+
+    def abort(self):
+        """Stop here: settle back at the start pose in the mode the world was in."""
+        if self.finished:
+            return
+        self.finished = True
+        w = self.world
+        w.set_mode("therapy")
+        w.settle(self.start_deg)
+        w.set_mode(self._mode0)
 
 
 _IK_FOUND = {}         # memo of _ik_restarts: deterministic in its arguments
