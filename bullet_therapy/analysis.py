@@ -957,7 +957,8 @@ def analyze(directory, out, fig4=None, delay_source="fam", stream=None):
         report.files += write_fig6(groups, out)
         report.files += write_fig7(groups, out)
     if fig4 is not None:
-        chosen = [s for s in sessions if _selected(s.path, fig4)]
+        # the functionality test (free mode with a simulated patient) is a patient trial
+        chosen = [s for s in sessions + patients if _selected(s.path, fig4)]
         if fig4 and not chosen:
             print(f"analyze: --fig4: no session file matches {' '.join(fig4)}", file=err)
         for s in chosen:

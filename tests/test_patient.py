@@ -154,3 +154,36 @@ def test_a_patient_familiarisation_measures_their_gain(tmp_path):
     assert fam["gain"] == pytest.approx(0.6, abs=0.06)
     assert np.allclose(s.felt_intensity[np.isfinite(s.reference_intensity)],
                        s.reference_intensity[np.isfinite(s.reference_intensity)])
+
+
+def test_the_functionality_test_with_a_patient_draws_a_map_and_fig4(tmp_path):
+    """Paper Fig. 4, headless: free mode (the robot fully compliant, the person moving their own
+    arm along the path with AR at 0) with a patient pressing from their field: the map is not
+    empty, no beeps, and analyze --fig4 draws it (the recovery error in its caption)."""
+    pfile = tmp_path / "p.json"
+    pfile.write_text(json.dumps({"name": "pf", "discomfort_clouds": [
+        {"center_deg": [0, 25, 90], "intensity": 0.9, "sigma_deg": [15, 8, 8]}],
+        "response": {"delay_s": 0.5, "gain": 0.8}}))
+    r = _cli("trial", "--headless", "--task", "free", "--duration", "10", "--patient", str(pfile),
+             "--out", str(tmp_path / "runs"))
+    assert r.returncode == 0, r.stderr
+    s = read_session(next((tmp_path / "runs").glob("*.npz")))
+    assert s.metadata["mode"] == "compliant" and len(s.beep_onsets) == 0
+    assert s.map.max() > 0.2 and np.nanmax(s.felt_intensity) > 0.5
+    assert np.abs(s.alpha_true_deg[:, 0]).max() < 1.0          # AR held at 0 by the person
+    assert s.metadata["recovery"]["error"] > 0
+    r = _cli("analyze", str(tmp_path / "runs"), "--out", str(tmp_path / "rep"), "--fig4", "free")
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "rep" / "fig4" / f"{s.path.stem}.png").stat().st_size > 10_000
+
+
+def test_compliant_mode_has_every_impedance_parameter_zero():
+    from bullet_therapy.world import TherapyWorld
+
+    w = TherapyWorld()
+    try:
+        w.set_mode("compliant")
+        w.step(w.ground_truth(), (0.0, 0.0, 0.0))
+        assert np.all(w._G[:, 0:19] == 0) and np.all(w._G[:, 19:26] == 0)   # K, D, P_N and D_N
+    finally:
+        w.close()
