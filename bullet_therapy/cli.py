@@ -155,6 +155,9 @@ def build_parser():
     p.add_argument("--patients", type=_nonneg_int, default=0, metavar="N",
                    help="how many simulated patients (P01, P02, ...; bullet_therapy.patient.COHORT): "
                         "familiarisation, each task K times, then each again with --calibrate-shoulder. Default: 0")
+    p.add_argument("--calibrate-shoulder", action="store_true",
+                   help="fit the GH centre before every participant's trial (a patient's raw trials are never "
+                        "calibrated: their calibrated twins are)")
     p.add_argument("--repetitions", type=_positive_int, required=True, metavar="K",
                    help="how many times each participant runs each task (the paper: 5)")
     p.add_argument("--tasks", default="A,B,C", help="comma-separated, run in this order. Default: A,B,C")
@@ -245,7 +248,8 @@ def _cmd_study(args):
     from .study import StudySpec, run_study
     return run_study(StudySpec(participants=args.participants, repetitions=args.repetitions,
                                out=args.out, tasks=args.tasks, seed=args.seed, audio=args.audio,
-                               side=args.side, jobs=args.jobs, patients=args.patients))
+                               side=args.side, jobs=args.jobs, patients=args.patients,
+                               calibrate_shoulder=args.calibrate_shoulder))
 
 
 def _cmd_analyze(args):

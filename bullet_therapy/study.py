@@ -274,7 +274,7 @@ def _aside(path):
     raise OSError(f"{path}: no free name to move it aside")
 
 
-def _check_existing(out_dir, spec, manifest_trials, patient=None):
+def _check_existing(out_dir, spec, manifest_trials, patient=None, calibrate=False):
     """``None`` if the trial's file is complete and valid and the manifest says it is this
     trial (of the simulated ``patient``, a patient dict, for a patient's trial); otherwise the
     reason it must be (re)done, or "missing"."""
@@ -296,6 +296,8 @@ def _check_existing(out_dir, spec, manifest_trials, patient=None):
     if (str(meta.get("participant")) != spec.participant or meta.get("task") != spec.label
             or meta.get("run") != spec.repetition or meta.get("seed") != spec.seed):
         return "the file's metadata is of another trial"
+    if spec.patient is None and bool(meta.get("gh_calibration")) != bool(calibrate):
+        return "the file's trial was calibrated otherwise (--calibrate-shoulder)"
     if spec.patient is not None and (meta.get("patient") != patient
                                      or bool((meta.get("study") or {}).get("calibrated_twin")) != spec.calibrate):
         return "the file's metadata is of another patient or calibration"
@@ -334,6 +336,7 @@ def _run_one(spec, job):
         trial_spec = TrialSpec(task=spec.task, participant=spec.participant, run=spec.repetition,
                                seed=spec.seed, side=job["side"], audio=job["audio"], input="sim",
                                out=str(sub_dir), extra=extra,
+                               calibrate_shoulder=bool(job.get("calibrate_shoulder")),
                                notes=f"simulated study, participant {spec.index}, repetition {spec.repetition}")
         source = SimInput(model, seed=spec.seed)
     else:
@@ -509,6 +512,7 @@ class StudySpec:
     side: str = "left"
     jobs: int = 1
     patients: int = 0
+    calibrate_shoulder: bool = False    # the participants' trials (a patient's raw trials never are)
 
 
 def _command_line(args):
@@ -517,6 +521,8 @@ def _command_line(args):
              str(args.seed), "--audio", str(args.audio), "--side", str(args.side), "--jobs", str(args.jobs)]
     if int(getattr(args, "patients", 0) or 0):
         parts[4:4] = ["--patients", str(args.patients)]
+    if getattr(args, "calibrate_shoulder", False):
+        parts.append("--calibrate-shoulder")
     return " ".join(parts)
 
 
@@ -535,6 +541,7 @@ def run_study(args, stream=None):
     seed = int(getattr(args, "seed", 0) or 0)
     side = getattr(args, "side", "left") or "left"
     jobs = max(1, int(getattr(args, "jobs", 1) or 1))
+    calibrate = bool(getattr(args, "calibrate_shoulder", False))
     audio = _resolve_study_audio(getattr(args, "audio", "none") or "none")
     if n < 0 or n_patients < 0 or (n < 1 and n_patients < 1):
         raise UsageError("bullet-therapy study: --participants / --patients: give at least one participant "
@@ -585,6 +592,8 @@ def run_study(args, stream=None):
                     "invocations": []}
     options = {"participants": n, "repetitions": k, "tasks": [name for name, _ in tasks],
                "seed": seed, "audio": audio, "side": side, "jobs": jobs}
+    if calibrate:
+        options["calibrate_shoulder"] = True
     seeds = ("trial seed = bullet_therapy.study.trial_seed(seed, participant, task label, "
              "repetition); participant model = bullet_therapy.participant.Cohort(seed).model(participant)")
     if n_patients:
@@ -621,7 +630,8 @@ def run_study(args, stream=None):
     # What is already done, what must be (re)done.
     pending, kept = [], 0
     for spec in plan:
-        reason = _check_existing(out, spec, trials, patients.get(spec.participant) if spec.patient else None)
+        reason = _check_existing(out, spec, trials, patients.get(spec.participant) if spec.patient else None,
+                                 calibrate)
         if reason is None:
             kept += 1
             continue
@@ -636,7 +646,8 @@ def run_study(args, stream=None):
     by_participant = {}
     for spec in pending:
         by_participant.setdefault(spec.participant, []).append(spec)
-    job = {"out": str(out), "side": side, "audio": audio, "seed": seed, "models": models}
+    job = {"out": str(out), "side": side, "audio": audio, "seed": seed, "models": models,
+           "calibrate_shoulder": calibrate}
 
     bar = ProgressBar("study", len(plan), " trials", stream=err)
     done = kept

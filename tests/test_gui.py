@@ -410,3 +410,31 @@ def test_the_3d_view_drawn_by_egl_says_so_in_the_timing_panel(xdisplay, tmp_path
     finally:
         if not app.closed:
             app._destroy()
+
+
+def test_a_simulated_patient_in_the_gui_with_the_shoulder_calibrated_first(xdisplay, tmp_path, short_task):
+    """``gui --patient FILE --calibrate-shoulder``: the set-up's check button is on, the robot
+    fits the GH centre before the trial (the person's is 15 mm superior), the patient presses
+    what they feel, and Ctrl+Q saves it all."""
+    pfile = tmp_path / "p.json"
+    pfile.write_text(json.dumps({"name": "pg", "discomfort_clouds": [
+        {"center_deg": [0, 48, 90], "intensity": 0.9, "sigma_deg": [15, 8, 8]}],
+        "response": {"delay_s": 0.5, "gain": 0.8}}))
+    app = _app(tmp_path, "--task", short_task, "--patient", str(pfile), "--gh-offset-mm", "0,15,0",
+               "--calibrate-shoulder", "--autostart")
+    try:
+        assert app.var_calibrate.get()
+        assert app.pump(20, until=lambda: app.state == "running"), app.last_error
+        world = app.loop.world
+        assert world.gh_calibration is not None
+        assert np.linalg.norm(np.subtract(world.gh_center_m, world._gh_true)) < 0.003
+        assert app.pump(8, until=lambda: float(app.loop.map.values.max()) > 0.1)
+        _key(app.root, "<Control-q>")
+        assert app.closed and app.exit_status == 0
+        s, kinds = _events(app.saved_path)
+        assert s.metadata["patient"]["name"] == "pg" and s.metadata["gh_calibration"]["residual_mm"] < 2
+        assert np.allclose(s.metadata["gh_offset_mm"], [0, 15, 0])
+        assert np.nanmax(s.felt_intensity) > 0.3 and len(s.beep_onsets) == 0
+    finally:
+        if not app.closed:
+            app._destroy()
