@@ -55,6 +55,13 @@ class SessionConfig:
     mode: str = "therapy"
     discomfort_stop: float | None = None
     hold_timeout_s: float | None = None
+    # The discomfort hold's response model (`bullet_therapy.safety.DiscomfortHold`): delay and
+    # gain from the participant's familiarisation, margin and gap; None takes the hold's stated
+    # defaults (0, 1, 0, 0 is the hold before it knew of the delay).
+    hold_delay_s: float | None = None
+    hold_gain: float | None = None
+    hold_margin_s: float | None = None
+    hold_gap_s: float | None = None
     limits: Limits = field(default_factory=Limits)
     extra: dict = field(default_factory=dict)
 
@@ -136,7 +143,9 @@ class TrialLoop:
         # session clock, except while the robot holds (stale input, discomfort) or backs off.
         self.task_clock = 0.0
         self.rate = 1.0
-        self.hold = DiscomfortHold(cfg.discomfort_stop) if cfg.discomfort_stop else None
+        self.hold = (DiscomfortHold(cfg.discomfort_stop, delay_s=cfg.hold_delay_s, gain=cfg.hold_gain,
+                                    margin_s=cfg.hold_margin_s, gap_s=cfg.hold_gap_s)
+                     if cfg.discomfort_stop else None)
         self.watchdog = InputWatchdog()
         self.limit_monitor = LimitMonitor(cfg.limits)
         # Recorded at least every second of session time (DESIGN: a kill loses about 1 s).
@@ -302,10 +311,12 @@ class TrialLoop:
             rate, kind = self.hold.update(t, i, self.task_clock)
             if kind is not None:
                 self.event(kind, f"input {i:.2f} vs level {self.hold.level:g}")
+            # The back-off is the mitigation at work (about 2 x (delay + margin + trigger), some
+            # 6 s): the timeout counts the wait once the robot holds still at its target.
             timeout = self.config.hold_timeout_s
-            if timeout is not None and self.hold.held_for(t) > timeout:
+            if timeout is not None and self.hold.still_for(t) > timeout:
                 self.ended = "hold_timeout"
-                self.event("hold_timeout", f"held longer than {timeout:g} s")
+                self.event("hold_timeout", f"held still longer than {timeout:g} s")
         if self.watchdog.update(t, i, self.source.healthy) and rate > 0:
             rate = 0.0       # never advance on a stale input
         self.rate = rate
@@ -348,7 +359,8 @@ class TrialLoop:
             "operator": cfg.operator, "notes": cfg.notes, "t_s": cfg.t_s,
             "support_threshold": cfg.support_threshold, "delay_compensation_s": 0.0,
             "gain_compensation": 1.0, "gh_center_m": _plain(getattr(self.world, "gh_center_m", None)),
-            "gh_calibration": None, "gh_offset_mm": _plain(getattr(self.world, "gh_offset_mm", None)),
+            "gh_calibration": getattr(self.world, "gh_calibration", None),
+            "gh_offset_mm": _plain(getattr(self.world, "gh_offset_mm", None)),
             "task_sha256": self.task.sha256,
             "patient": (self.source.patient.to_dict() if getattr(self.source, "patient", None) is not None
                         else None),
@@ -359,6 +371,7 @@ class TrialLoop:
             "duration_s": self.duration_s,
             "rom_deg": {"min": self._rom_lo.tolist(), "max": self._rom_hi.tolist()},
             "discomfort_stop": cfg.discomfort_stop,
+            "discomfort_hold": self.hold.settings() if self.hold is not None else None,
             **cfg.extra,
         }
 
@@ -419,7 +432,8 @@ def assemble_session(task, metadata, columns, onsets, map_values=None, reference
         arrays["true_discomfort_map"] = patient.field_on_grid((ar, pe, se))
         metadata["recovery"] = recovery_summary(
             map_values, arrays["true_discomfort_map"], columns["alpha_true_deg"], columns["felt_intensity"],
-            resolution, widths, metadata["support_threshold"])
+            resolution, widths, metadata["support_threshold"], intensity=columns["intensity"],
+            alpha_hat_deg=columns["alpha_hat_deg"])
     if fam is not None:
         metadata["familiarisation"] = {
             "explore_s": fam.explore_s, "level_s": fam.level_s,
@@ -428,12 +442,25 @@ def assemble_session(task, metadata, columns, onsets, map_values=None, reference
 
 
 def recovery_summary(map_values, true_map, alpha_true_deg, felt_intensity, resolution_deg, widths_deg,
-                     threshold, region=None):
+                     threshold, region=None, intensity=None, alpha_hat_deg=None):
     """A patient trial's recovery figures (DESIGN.md section 5) for its metadata: the error of
     its map against the latent field, the floor (an ideal patient's own error), and the
-    region's size, over ``region`` (default: the one this trial's ideal map gives)."""
+    region's size, over ``region`` (default: the one this trial's ideal map gives); with the
+    logged ``intensity`` and ``alpha_hat_deg``, also ``location_error_deg``: the along-path
+    location error (`metrics.location_shifts`) of the presses against ``felt_intensity``.
+    A figure that does not exist (an empty region, no crossing measured) is null: JSON has
+    no NaN."""
+    from .metrics import location_shifts
+
+    def plain(x):
+        return float(x) if math.isfinite(x) else None
+
     own_region, ideal = recovery_region(alpha_true_deg, felt_intensity, resolution_deg, widths_deg, threshold)
     region = own_region if region is None else region
-    return {"error": recovery_error(map_values, true_map, region),
-            "floor": recovery_error(ideal, true_map, region),
-            "region_cells": int(np.count_nonzero(region))}
+    out = {"error": plain(recovery_error(map_values, true_map, region)),
+           "floor": plain(recovery_error(ideal, true_map, region)),
+           "region_cells": int(np.count_nonzero(region)), "location_error_deg": None}
+    if intensity is not None and alpha_hat_deg is not None and len(np.asarray(intensity)):
+        out["location_error_deg"] = plain(location_shifts(alpha_hat_deg, felt_intensity,
+                                                          intensity)["location_error_deg"])
+    return out

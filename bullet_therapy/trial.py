@@ -94,6 +94,13 @@ class TrialSpec:
     renderer: str = "tiny"
     discomfort_stop: float | None = None
     hold_timeout_s: float | None = 5.0
+    # The discomfort hold's delay and gain (the participant's familiarisation: see
+    # `bullet_therapy.safety.gain_at_level`), margin and gap; None: `bullet_therapy.safety`'s
+    # stated defaults (a patient's own values are not used: the robot cannot know them).
+    hold_delay_s: float | None = None
+    hold_gain: float | None = None
+    hold_margin_s: float | None = None
+    hold_gap_s: float | None = None
     rom: str | None = None
     out: str = "runs"
     operator: str = ""
@@ -103,6 +110,9 @@ class TrialSpec:
     patient: str | None = None
     gh_offset_mm: tuple | None = None
     calibrate_shoulder: bool = False
+    # A strain map in the partner group's layout, shown beside the discomfort map
+    # (`bullet_therapy.strain_map`); None: none.
+    strain_map: str | None = None
 
     def __post_init__(self):
         if not (isinstance(self.participant, str) and PARTICIPANT_RE.fullmatch(self.participant)):
@@ -252,7 +262,10 @@ class Trial:
                                    seed=spec.seed, input=source.name, audio=sink.name, t_s=spec.t_s,
                                    operator=spec.operator, notes=spec.notes, duration_s=spec.duration_s,
                                    mode=mode, discomfort_stop=spec.discomfort_stop,
-                                   hold_timeout_s=spec.hold_timeout_s, extra=dict(spec.extra))
+                                   hold_timeout_s=spec.hold_timeout_s, hold_delay_s=spec.hold_delay_s,
+                                   hold_gain=spec.hold_gain, hold_margin_s=spec.hold_margin_s,
+                                   hold_gap_s=spec.hold_gap_s,
+                                   extra=dict(spec.extra))
             from .world import TherapyWorld  # PyBullet is heavy: imported only when a trial runs
 
             # The trial's seed drives the simulated participant; the world's only picks IK
@@ -275,12 +288,46 @@ class Trial:
         return cls(spec, loop, sink, realtime)
 
     # -- running ------------------------------------------------------------------------
-    def begin(self):
-        """Check the path, settle the robot at the start pose, log t = 0 (the first beep); with
-        PyBullet's window, draw the task's path in it."""
+    def begin(self, progress=None):
+        """With ``spec.calibrate_shoulder``, fit the GH centre first (`calibrate_shoulder`);
+        then check the path, settle the robot at the start pose, log t = 0 (the first beep);
+        with PyBullet's window, draw the task's path in it."""
+        if self.spec.calibrate_shoulder:
+            self.calibrate_shoulder(progress)
         self.loop.begin()
         if getattr(self.loop.world, "gui", False):
             self.loop.world.show_path(self.loop.task.path(1.0))
+
+    def calibrate_shoulder(self, progress=None):
+        """Before the task: the robot moves the braced arm slowly about the start pose and fits
+        the GH centre from its own encoders (`bullet_therapy.gh_calibration`, SCoRE); the
+        fitted centre then replaces the nominal one everywhere, and `begin` checks the path's
+        reachability against it. Nothing is logged. The protective-stop limits watch the
+        motion. A fit the data contradict, an unreachable motion or a stop: `CalibrationError`
+        (a BadInput: one line, exit 2), before the task starts. Returns the `gh_calibration` metadata."""
+        from .gh_calibration import CalibrationError
+        from .reachability import UnreachableError
+        from .safety import LimitMonitor
+
+        world, task = self.loop.world, self.loop.task
+        monitor = LimitMonitor(self.loop.config.limits)
+
+        def watch(cal):
+            reason = monitor.update(cal.t, *world.safety_readings())
+            if reason is not None:
+                world.set_mode("compliant")
+                raise CalibrationError(f"--calibrate-shoulder: protective stop during the calibration motion: "
+                                       f"{reason}")
+
+        try:
+            world.calibrate_shoulder(task.start_deg, rom_deg=task.rom_deg, on_sample=watch, progress=progress)
+        except CalibrationError as e:
+            if str(e).startswith("--calibrate-shoulder"):
+                raise
+            raise CalibrationError(f"--calibrate-shoulder: {e}") from None
+        except UnreachableError as e:
+            raise CalibrationError(f"--calibrate-shoulder: the calibration motion is out of reach: {e}") from None
+        return world.gh_calibration
 
     def interrupt(self, why):
         """Stop at the next sample, as the operator's End trial does (saved; ``why`` is logged)."""

@@ -9,7 +9,8 @@ import pybullet as p
 import pytest
 
 from bullet_therapy.inputs import InputSource
-from bullet_therapy.safety import BACK_OFF_RATE, DiscomfortHold, InputWatchdog, LimitMonitor
+from bullet_therapy.safety import (BACK_OFF_RATE, DEFAULT_DELAY_S, DEFAULT_GAIN, DEFAULT_MARGIN_S, HISTORY_S,
+                                   DiscomfortHold, InputWatchdog, LimitMonitor, gain_at_level)
 from bullet_therapy.session import SessionConfig, TrialLoop
 from bullet_therapy.tasks import load_task
 from bullet_therapy.trial import TrialSpec
@@ -20,18 +21,20 @@ ROOT = Path(__file__).resolve().parent.parent
 
 # -- the pure logic --------------------------------------------------------------------
 
-def test_discomfort_hold_triggers_after_half_a_second_and_releases_after_one():
-    h = DiscomfortHold(0.5)
+def test_discomfort_hold_without_delay_or_gain_is_the_old_hold():
+    # delay 0, gain 1, margin 0, gap 0: the hold as it was before it knew of the delay.
+    h = DiscomfortHold(0.5, delay_s=0.0, gain=1.0, margin_s=0.0, gap_s=0.0)
     dt = 0.01
-    # Below the level: advance, remembering the last safe task time.
+    # Below the level: advance.
     for k in range(100):
         assert h.update(k * dt, 0.2, k * dt) == (1.0, None)
     # At the level from t = 1.00: still advancing for 0.5 s, then hold and back off.
     out = [h.update(1.0 + k * dt, 0.7, 1.0 + k * dt) for k in range(51)]
     assert all(o == (1.0, None) for o in out[:50])
     assert out[50] == (BACK_OFF_RATE, "discomfort_hold")
-    assert h.safe_clock == pytest.approx(0.99)
-    # Backing off until the task clock is back at the safe time, then hold there.
+    # The target: the last sample below the level (t = 0.99, where the clock was 0.99).
+    assert h.target_clock == pytest.approx(0.99)
+    # Backing off until the task clock is back at the target, then hold there.
     assert h.update(1.6, 0.9, 1.2)[0] == BACK_OFF_RATE
     assert h.update(1.7, 0.9, 0.99)[0] == 0.0
     # Below the level for less than 1 s: still holding; a relapse restarts the count.
@@ -43,11 +46,126 @@ def test_discomfort_hold_triggers_after_half_a_second_and_releases_after_one():
     assert h.held_for(4.0) == 0.0
 
 
-def test_discomfort_hold_ignores_nan_and_refuses_bad_levels():
-    h = DiscomfortHold(0.5)
+def test_discomfort_hold_backs_off_to_one_delay_and_margin_before_the_corrected_input_reached_the_level():
+    # Level 0.4 felt, gain 0.8, delay 0.6 s, margin 0.2 s; samples every 0.1 s, and the task
+    # clock at half the session's rate (clock = t / 2), so that clock and time differ.
+    # No gap: a dip below the level ends a stretch.
+    h = DiscomfortHold(0.4, delay_s=0.6, gain=0.8, margin_s=0.2, gap_s=0.0)
+    # 0.34 is below the level raw but 0.34 / 0.8 = 0.425 above it corrected. A first stretch
+    # at t = 1.7 breaks off at 1.8; the stretch that triggers starts at t = 2.0.
+    press = {17: 0.34}
+    press.update({k: 0.34 for k in range(20, 26)})
+    out = [h.update(k / 10, press.get(k, 0.0), k / 20) for k in range(26)]
+    assert all(o == (1.0, None) for o in out[:25])
+    # Held once at or above the level for 0.5 s (t = 2.5).
+    assert out[25] == (BACK_OFF_RATE, "discomfort_hold")
+    # Target: the last sample before 2.0 - 0.6 - 0.2 = 1.2 s, i.e. t = 1.1: clock 0.55.
+    assert h.target_clock == pytest.approx(0.55)
+    assert h.update(2.6, 0.34, 0.9)[0] == BACK_OFF_RATE
+    assert (h.held_for(2.6), h.still_for(2.6)) == (pytest.approx(0.1), 0.0)
+    assert h.update(2.7, 0.34, 0.55)[0] == 0.0
+    # The hold has lasted 0.3 s at 2.8 s, 0.1 s of it holding still at the target.
+    assert h.update(2.8, 0.34, 0.55)[0] == 0.0
+    assert (h.held_for(2.8), h.still_for(2.8)) == (pytest.approx(0.3), pytest.approx(0.1))
+
+
+def test_discomfort_hold_stretch_outlasts_dips_shorter_than_the_gap():
+    # As above, with the default gap (release_s, 1 s), and one more reach of the level at
+    # t = 0.5. The dip after it lasts from 0.6 to 1.6 s: 1 s, which ends that stretch; the dip
+    # after t = 1.7 (0.2 s) does not, so t_first is 1.7, not 2.0.
+    h = DiscomfortHold(0.4, delay_s=0.6, gain=0.8, margin_s=0.2)
+    press = {5: 0.34, 17: 0.34}
+    press.update({k: 0.34 for k in range(20, 26)})
+    out = [h.update(k / 10, press.get(k, 0.0), k / 20) for k in range(26)]
+    assert out[25] == (BACK_OFF_RATE, "discomfort_hold")     # the trigger: still 0.5 s unbroken
+    # Target: the last sample before 1.7 - 0.6 - 0.2 = 0.9 s, i.e. t = 0.8: clock 0.4.
+    assert h.target_clock == pytest.approx(0.4)
+
+
+def test_discomfort_hold_keeps_a_bounded_history():
+    h = DiscomfortHold(0.5, delay_s=1.0, gain=1.0, margin_s=0.5)
+    for k in range(100_000):
+        h.update(k * 0.01, 0.1, k * 0.01)
+    # What a target can need: 1.5 s before now (150 samples of 10 ms), and one sample more.
+    assert len(h._history) <= 152
+    # A press hovering about the level (0.3 s above, 0.2 s below: never 0.5 s above, never
+    # 1 s below) for 1000 s: one endless stretch, remembered for its last HISTORY_S only.
+    h = DiscomfortHold(0.5, delay_s=1.0, gain=1.0, margin_s=0.5)
+    for k in range(100_000):
+        assert h.update(k * 0.01, 0.9 if k % 50 < 30 else 0.1, k * 0.01) == (1.0, None)
+    assert len(h._history) <= HISTORY_S / 0.01 + 2
+
+
+def test_discomfort_hold_releases_on_the_corrected_input():
+    # Gain 0.5: a press of 0.3 is a felt 0.6, above the level 0.5, though 0.3 < 0.5.
+    h = DiscomfortHold(0.5, delay_s=0.0, gain=0.5, margin_s=0.0)
+    assert h.update(0.0, 0.0, 0.0) == (1.0, None)
+    # At the level from t = 0.01: held at 0.51 (the robot already at the target clock 0.0).
+    assert [h.update(k * 0.01, 0.3, 0.0) for k in range(1, 52)][-1] == (0.0, "discomfort_hold")
+    # Still felt above the level (0.3 / 0.5 = 0.6) for 2 s: no release.
+    assert all(h.update(0.51 + k * 0.01, 0.3, 0.0) == (0.0, None) for k in range(1, 201))
+    # 0.2 / 0.5 = 0.4 < 0.5 from t = 2.6: released 1 s later.
+    assert h.update(2.6, 0.2, 0.0) == (0.0, None)
+    assert h.update(3.55, 0.2, 0.0) == (0.0, None)
+    assert h.update(3.6, 0.2, 0.0) == (1.0, "discomfort_release")
+    assert (h.held_for(3.6), h.still_for(3.6)) == (0.0, 0.0)
+
+
+def test_discomfort_hold_releases_only_back_at_its_target():
+    # Level 0.5, delay 1 s, gain 1, no margin; samples every 0.1 s, clock = t until the hold.
+    h = DiscomfortHold(0.5, delay_s=1.0, gain=1.0, margin_s=0.0)
+    out = [h.update(k / 10, 0.8 if k >= 20 else 0.0, k / 10) for k in range(26)]
+    assert out[-1] == (BACK_OFF_RATE, "discomfort_hold")   # at 2.5 s; target: the clock at 0.9 s
+    assert h.target_clock == pytest.approx(0.9)
+    # The press drops at 2.6 s, but the robot is still backing off (0.05 of clock a sample,
+    # from 2.5): no release after 1 s below, only once the clock is back at 0.9, at t = 5.7 s.
+    for k in range(1, 32):
+        assert h.update(round(2.5 + k / 10, 6), 0.1, round(2.5 - k / 20, 6)) == (BACK_OFF_RATE, None)
+    assert h.update(5.7, 0.1, 0.9) == (1.0, "discomfort_release")
+
+
+def test_discomfort_hold_ignores_nan_and_refuses_bad_settings():
+    h = DiscomfortHold(0.5, delay_s=0.2, gain=1.0, margin_s=0.0)
     assert h.update(0.0, float("nan"), 0.0) == (1.0, None)
+    # Samples every 0.1 s (clock = t); at t = 0.7 the device gave NaN: not remembered, and it
+    # neither breaks nor starts the stretch that begins at t = 0.9.
+    seq = [0.0] * 7 + [float("nan"), 0.0, 0.8, 0.8, float("nan"), 0.8, 0.8, 0.8]
+    out = [h.update(k / 10, v, k / 10) for k, v in enumerate(seq[1:], start=1)]
+    assert out[-1] == (BACK_OFF_RATE, "discomfort_hold")      # t = 1.4: 0.5 s from 0.9
+    # Target: the last sample before 0.9 - 0.2 = 0.7 s with an input: t = 0.6 (0.7 was NaN).
+    assert h.target_clock == pytest.approx(0.6)
+    # NaN while holding changes nothing: still backing off, then holding at the target.
+    assert h.update(1.5, float("nan"), 1.0) == (BACK_OFF_RATE, None)
+    assert h.update(1.6, float("nan"), 0.6) == (0.0, None)
     with pytest.raises(ValueError, match="level"):
         DiscomfortHold(0.0)
+    for bad in ({"delay_s": -0.1}, {"margin_s": float("nan")}, {"gain": 0.0}, {"gain": float("inf")}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            DiscomfortHold(0.5, **bad)
+
+
+def test_discomfort_hold_defaults_are_the_stated_ones():
+    s = DiscomfortHold(0.3).settings()
+    assert (s["delay_s"], s["gain"], s["margin_s"]) == (DEFAULT_DELAY_S, DEFAULT_GAIN, DEFAULT_MARGIN_S)
+    assert (DEFAULT_DELAY_S, DEFAULT_GAIN, DEFAULT_MARGIN_S) == (1.4, 0.7, 1.0)
+    assert DiscomfortHold(0.3, delay_s=1.0, gain=0.5, margin_s=0.0).settings() == {
+        "level": 0.3, "trigger_s": 0.5, "release_s": 1.0, "delay_s": 1.0, "gain": 0.5, "margin_s": 0.0,
+        "gap_s": 1.0}
+
+
+def test_gain_at_level_is_the_familiarisation_press_at_the_level():
+    fam = {"levels": [0.2, 0.6, 1.0, 0.4, 0.8, 0.0], "pressed": [0.1, 0.42, 0.8, 0.24, 0.6, 0.0],
+           "gain": 0.7}
+    # 0.5 lies halfway between 0.4 (pressed 0.24) and 0.6 (0.42): 0.33, over 0.5.
+    assert gain_at_level(fam, 0.5) == pytest.approx(0.66)
+    # Below the lowest level played, through 0: 0.1 at 0.2 is 0.05 at 0.1, a gain of 0.5.
+    assert gain_at_level(fam, 0.1) == pytest.approx(0.5)
+    assert gain_at_level(fam, 1.0) == pytest.approx(0.8)
+    # A level not pressed (a familiarisation cut short) is left out; none: the overall gain.
+    # Between 0.2 (0.1) and 1.0 (0.8): 0.1 + (0.5 - 0.2) / 0.8 * 0.7 = 0.3625 at 0.5.
+    assert gain_at_level({**fam, "pressed": [0.1, None, 0.8, None, None, 0.0]}, 0.5) == pytest.approx(0.725)
+    assert gain_at_level({**fam, "pressed": [None] * 6}, 0.5) == 0.7
+    assert gain_at_level({"levels": [], "pressed": [], "gain": None}, 0.5) is None
 
 
 def test_input_watchdog_holds_after_200_ms_of_fault():
@@ -139,29 +257,34 @@ def test_overpowering_the_robot_trips_the_speed_limit():
 
 
 def test_discomfort_hold_backs_off_holds_and_resumes():
-    # Pressing hard from 8 s to 11 s of session time; the level is 0.5.
-    press = lambda t: 0.9 if 8.0 <= t < 11.0 else 0.0  # noqa: E731
-    loop, world = run_trial(Scripted(press), 20.0, discomfort_stop=0.5)
+    # Pressing 0.9 from 8 s to 14 s of session time; the level is 0.5 felt; the participant's
+    # delay 1.0 s and gain 0.9 (0.9 / 0.9 = 1 >= 0.5), the margin 0.5 s.
+    press = lambda t: 0.9 if 8.0 <= t < 14.0 else 0.0  # noqa: E731
+    loop, world = run_trial(Scripted(press), 25.0, discomfort_stop=0.5, hold_delay_s=1.0, hold_gain=0.9,
+                            hold_margin_s=0.5)
     try:
         arrays, meta = loop.result()
     finally:
         world.close()
+    assert meta["discomfort_hold"] == {"level": 0.5, "trigger_s": 0.5, "release_s": 1.0, "delay_s": 1.0,
+                                       "gain": 0.9, "margin_s": 0.5, "gap_s": 1.0}
     kinds = [(e["kind"], e["t"]) for e in meta["events"]]
-    assert ("discomfort_hold", pytest.approx(8.5)) in [(k, pytest.approx(t)) for k, t in kinds] or \
-        any(k == "discomfort_hold" and abs(t - 8.5) < 0.011 for k, t in kinds)
+    t_hold = next(t for k, t in kinds if k == "discomfort_hold")
+    assert t_hold == pytest.approx(8.5, abs=0.011)       # 0.5 s at the level
     t_release = next(t for k, t in kinds if k == "discomfort_release")
-    assert t_release == pytest.approx(12.0, abs=0.011)   # 1 s below the level after 11 s
+    assert t_release == pytest.approx(15.0, abs=0.011)   # 1 s below the level after 14 s
     t, ref = arrays["t"], arrays["alpha_ref_deg"][:, 1]
     task = load_task("A")
-    # Up to the hold the reference is the task's; then it goes back to where the press began.
+    # Up to the hold the reference is the task's; then it goes back to where it was one delay
+    # and the margin before the press began: 8.0 - 1.0 - 0.5 = 6.5 s (the sample before, 6.49),
+    # which at half speed from 8.5 s of task clock takes 2 x 2.01 s, to t = 12.52 s.
     before = t < 8.5
     np.testing.assert_allclose(ref[before], task.alpha_ref(t[before])[:, 1], atol=1e-6)
-    safe_pe = task.alpha_ref(7.99)[1]
-    held = (t > 9.5) & (t < 12.0)
-    np.testing.assert_allclose(ref[held], safe_pe, atol=0.05)
-    assert np.all(np.diff(ref[(t >= 8.5) & (t < 9.0)]) <= 1e-9)     # backing, never forward
-    # After the release it advances again, and the trial still finishes its path.
-    assert ref[-1] > ref[t < 12.0][-1] + 10
+    assert np.all(np.diff(ref[(t >= 8.5) & (t < 12.5)]) <= 1e-9)     # backing, never forward
+    held = (t > 12.6) & (t < 15.0)
+    np.testing.assert_allclose(ref[held], task.alpha_ref(6.49)[1], atol=0.05)
+    # After the release it advances again.
+    assert ref[-1] > ref[held][-1] + 10
 
 
 def test_a_faulted_input_holds_the_robot_until_it_is_back():
