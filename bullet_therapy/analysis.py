@@ -526,6 +526,51 @@ def write_fig7(groups, out, n_points=201):
     return paths
 
 
+def write_strain(groups, strain_path, out):
+    """``strain.png``/``.pdf`` (``analyze --strain-map FILE``): per task, maximum over AR of the
+    average drawn map, of the strain map (partner layout, normalised: `bullet_therapy.strain_map`)
+    and of their combination (per cell the larger of the two); grey: no strain node there."""
+    import warnings
+
+    from .strain_map import load_for_grid
+
+    plt = _pyplot()
+    import matplotlib
+
+    cmap = matplotlib.colormaps["hot"].with_extremes(bad="#9e9e9e")
+    labels = sorted(groups, key=_row_key)
+    fig, axes = plt.subplots(len(labels), 3, figsize=(12.6, 3.9 * len(labels)), squeeze=False,
+                             constrained_layout=True)
+    im = None
+    for i, label in enumerate(labels):
+        sessions = groups[label]
+        s0 = sessions[0]
+        pe, se = s0.pe_deg, s0.se_deg
+        strain = load_for_grid(strain_path, (s0.ar_deg, pe, se))
+        drawn = np.mean([s.map for s in sessions], axis=0)
+        t_s = float(s0.metadata.get("t_s", 0.01))
+        with np.errstate(invalid="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)        # all-NaN columns: NaN
+            panels = ((drawn.max(axis=0), f"{label}: average drawn map (n = {len(sessions)})"),
+                      (np.nanmax(strain.values, axis=0), "strain map (normalised)"),
+                      (np.nanmax(strain.combined_with(drawn), axis=0), "combined (max of the two)"))
+        for j, (m, title) in enumerate(panels):
+            ax = axes[i, j]
+            im = ax.imshow(m.T, origin="lower", extent=_extent(pe, se), cmap=cmap, vmin=0, vmax=1,
+                           interpolation="nearest", aspect="auto")
+            _draw_path(ax, s0.alpha_ref_deg, t_s)
+            ax.set_title(title, fontsize=10)
+            ax.set_xlabel("PE (deg)")
+            ax.set_ylabel("SE (deg)")
+    fig.suptitle(f"Discomfort and strain ({Path(strain_path).name}, divided by its maximum "
+                 f"{strain.scale:.4g}), maximum over AR", fontsize=11)
+    if im is not None:
+        fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.6, label="level (0-1)")
+    paths = _save_figure(fig, out, "strain")
+    plt.close(fig)
+    return paths
+
+
 def write_fig4(session, out, n_snapshots=5, stem=None):
     """A Fig. 4-style figure of one trial: the map drawn so far at ``n_snapshots`` times (max
     over AR; the current state a filled red dot, the previous snapshots' states hollow
@@ -876,7 +921,7 @@ def _selected(path, selectors):
     return any(sel in name or sel == str(path) for sel in selectors)
 
 
-def analyze(directory, out, fig4=None, delay_source="fam", stream=None):
+def analyze(directory, out, fig4=None, delay_source="fam", stream=None, strain_map=None):
     """Analyse every session under ``directory`` into the report folder ``out``.
 
     ``fig4``: None (no Fig. 4), [] (one per reference trial) or file-name fragments
@@ -956,6 +1001,9 @@ def analyze(directory, out, fig4=None, delay_source="fam", stream=None):
     if groups:
         report.files += write_fig6(groups, out)
         report.files += write_fig7(groups, out)
+    if strain_map is not None:
+        # free-mode trials only: one panel row of them all
+        report.files += write_strain(groups or {"all trials": sessions + patients}, strain_map, out)
     if fig4 is not None:
         # the functionality test (free mode with a simulated patient) is a patient trial
         chosen = [s for s in sessions + patients if _selected(s.path, fig4)]
@@ -1159,6 +1207,9 @@ def _write_report_md(report, table_md, delay_source, directory, recovery_text=""
               "(`delay_compensation_s` in its metadata; map and scores rebuilt)",
               "- `gain_compensated/`: the same with the familiarisation gain divided out too "
               "(`gain_compensation`)"]
+    if any(Path(f).name == "strain.png" for f in report.files):
+        lines += ["- `strain.png`/`.pdf`: per task, the average drawn map, the strain map (`--strain-map`, "
+                  "normalised) and their combination (per cell the larger), maximum over AR"]
     if report.patients:
         lines += ["- `recovery.md`, `recovery.csv`, `recovery_tasks.csv`: simulated patients' recovery "
                   "errors, per trial and per task (the waterfall)",
@@ -1171,13 +1222,17 @@ def _write_report_md(report, table_md, delay_source, directory, recovery_text=""
     return _atomic_bytes(report.out / "report.md", "\n".join(lines).encode("utf-8"))
 
 
-def run_analyze(directory, out, fig4=None, delay_source="fam", stream=None):
+def run_analyze(directory, out, fig4=None, delay_source="fam", stream=None, strain_map=None):
     """``bullet-therapy analyze DIR --out REPORT [--fig4 [FILE ...]] [--delay-source
     fam|response]``; returns the exit status: 0 when at least one valid session was
     analysed, 2 when none was (one line on stderr)."""
     err = stream or sys.stderr
     wall0 = time.perf_counter()
-    report = analyze(directory, out, fig4=fig4, delay_source=delay_source or "fam", stream=err)
+    if strain_map is not None:
+        from .strain_map import read_strain_map
+        read_strain_map(strain_map)         # a bad file is one line before anything is written
+    report = analyze(directory, out, fig4=fig4, delay_source=delay_source or "fam", stream=err,
+                     strain_map=strain_map)
     if report.n_valid == 0:
         what = f" ({len(report.skipped)} broken file(s) skipped)" if report.skipped else ""
         print(f"bullet-therapy analyze: no valid session file under {directory}{what}", file=err)

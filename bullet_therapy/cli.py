@@ -16,7 +16,8 @@ import traceback
 from .errors import (EXIT_INTERNAL, EXIT_NOT_SAVED, EXIT_OK, EXIT_PROTECTIVE_STOP,  # noqa: F401
                      EXIT_SIGINT, EXIT_SIGTERM, EXIT_USAGE, BadInput, NotSaved, UsageError)
 
-SUBCOMMANDS = ("gui", "trial", "study", "analyze", "replay", "recover", "calibrate", "export")
+SUBCOMMANDS = ("gui", "trial", "study", "analyze", "replay", "recover", "calibrate", "export",
+               "compare", "import-bids")
 
 
 class _Parser(argparse.ArgumentParser):
@@ -43,6 +44,7 @@ _positive_float = _number(float, lambda v: 0 < v < float("inf"), "a positive num
 _nonneg_int = _number(int, lambda v: v >= 0, "a whole number >= 0")
 _positive_int = _number(int, lambda v: v >= 1, "a whole number >= 1")
 _level = _number(float, lambda v: 0 < v <= 1, "a level in (0, 1]")
+_nonneg_float = _number(float, lambda v: 0 <= v < float("inf"), "a number >= 0")
 
 
 def _gh_offset(text):
@@ -122,13 +124,27 @@ def _trial_options(p):
     g.add_argument("--discomfort-stop", type=_level, default=None, metavar="LEVEL",
                    help="hold the robot when the input stays at or above LEVEL (0-1) for 0.5 s")
     g.add_argument("--hold-timeout", type=_positive_float, default=5.0, metavar="S",
-                   help="a headless discomfort hold longer than this ends the trial (saved). Default: 5")
+                   help="a headless discomfort hold that has held still (backed off) longer than this ends "
+                        "the trial (saved). Default: 5")
+    g.add_argument("--hold-delay", type=_nonneg_float, default=None, metavar="S",
+                   help="the participant's response delay (their familiarisation's), for --discomfort-stop: "
+                        "the hold backs off to where the robot was this long before the press reached the "
+                        "level. Default: 1.4")
+    g.add_argument("--hold-gain", type=_positive_float, default=None, metavar="G",
+                   help="the participant's press gain at the level (their familiarisation's, "
+                        "safety.gain_at_level): the level is compared with press / gain. Default: 0.7")
+    g.add_argument("--hold-margin", type=_nonneg_float, default=None, metavar="S",
+                   help="how much further back than one delay the hold goes, s. Default: 1")
     g.add_argument("--rom", default=None, metavar="LIMITS",
                    help='operator limits narrower than the anatomical ranges, e.g. "SE<=110,PE>=0"')
     g.add_argument("--out", default="runs", metavar="DIR",
                    help="folder for the session files. Default: runs")
     g.add_argument("--operator", default="", help="operator's name or initials, stored in the file")
     g.add_argument("--notes", default="", help="free-text notes stored in the file")
+    g.add_argument("--strain-map", default=None, metavar="FILE",
+                   help="a strain map in the partner group's layout (.npy [AR][PE][SE], 48 x 45 x 36 on the "
+                        "4 deg grid AR -90..98, PE -20..156, SE 0..140), shown normalised beside the "
+                        "discomfort map, and combined with it")
 
 
 def build_parser():
@@ -186,6 +202,9 @@ def build_parser():
                         "(measured on another trial; a participant without one is not compensated), "
                         "or each trial's own response delay (fitted on the trial it corrects). "
                         "Default: fam")
+    p.add_argument("--strain-map", default=None, metavar="FILE",
+                   help="also strain.png: the discomfort map, this strain map (partner layout, "
+                        "normalised), their combination (max), maximum over AR, per task")
 
     p = sub.add_parser("replay", help="play a recorded trial back in the GUI",
                        description="Play a recorded trial back: the map growing, the trail, the input.")
@@ -194,6 +213,9 @@ def build_parser():
                    help="playback speed, 1 = real time (+ and - change it while playing). Default: 1")
     p.add_argument("--close-at-end", action="store_true",
                    help="close the window when the playback reaches the end (for scripts)")
+    p.add_argument("--strain-map", default=None, metavar="FILE",
+                   help="a strain map in the partner group's layout, shown (normalised, or combined "
+                        "with the map) in place of the reference map")
 
     p = sub.add_parser("recover", help="assemble a trial cut short (crash, kill) into its .npz",
                        description="Assemble the journals a crash or a kill left behind into session "
@@ -208,8 +230,40 @@ def build_parser():
                    help="the board's port, e.g. serial:/dev/ttyACM0, or serial:auto for the one connected")
 
     p = sub.add_parser("export", help="export a session's samples")
-    p.add_argument("file", metavar="FILE.npz")
-    p.add_argument("--csv", action="store_true", required=True, help="write <stem>.csv beside it")
+    p.add_argument("file", metavar="PATH", help="a session file (.npz); with --bids also a study folder")
+    # what to write: exactly one of these
+    what = p.add_mutually_exclusive_group(required=True)
+    what.add_argument("--csv", action="store_true", help="write <stem>.csv beside it")
+    what.add_argument("--bids", default=None, metavar="DIR",
+                      help="write a BIDS 1.10 dataset (motion, beh, events; the maps under "
+                           "derivatives/bullet_therapy/) into the new folder DIR; import-bids reads it back")
+    what.add_argument("--opensim", action="store_true",
+                      help="write the estimated shoulder state as an OpenSim motion, <stem>.mot beside it")
+    what.add_argument("--strain-layout", action="store_true",
+                      help="write the discomfort map in the partner group's strain-map layout, "
+                           "<stem>_strain_layout.npy beside it (48 x 45 x 36 [AR][PE][SE], NaN where "
+                           "our grid has no node)")
+
+    p = sub.add_parser("import-bids", help="rebuild session files from a BIDS export",
+                       description="Rebuild the session files of a dataset written by `export --bids` "
+                                   "(the same arrays and metadata), each at its original relative path.")
+    p.add_argument("dir", metavar="DIR", help="the BIDS dataset (the folder with dataset_description.json)")
+    p.add_argument("--out", required=True, metavar="D",
+                   help="where the session files go (an existing session file is never overwritten)")
+
+    p = sub.add_parser("compare", help="a patient's progress: where discomfort rose or fell",
+                       description="Compare session A with B (or a folder's sessions of one participant "
+                                   "and task, in time order): the difference map, the cells that rose or "
+                                   "fell beyond the noise level, the change in area and peak, a figure.")
+    p.add_argument("paths", nargs="+", metavar="A.npz B.npz | DIR",
+                   help="two (or more) session files, compared in the order given, or one folder")
+    p.add_argument("--participant", default=None, metavar="ID",
+                   help="with a folder: the participant whose sessions to compare")
+    p.add_argument("--task", default=None, metavar="LABEL",
+                   help="with a folder: the task whose sessions to compare")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="where compare.png/.pdf, compare.json and compare.csv go. Default: a folder "
+                        "compare_<B's name> beside B")
     return top
 
 
@@ -228,7 +282,17 @@ def spec_from_args(args):
                      hold_timeout_s=args.hold_timeout if args.command == "trial" else None,
                      rom=args.rom, out=args.out, operator=args.operator, notes=args.notes,
                      patient=args.patient, gh_offset_mm=args.gh_offset_mm,
-                     calibrate_shoulder=args.calibrate_shoulder)
+                     hold_delay_s=args.hold_delay, hold_gain=args.hold_gain, hold_margin_s=args.hold_margin,
+                     calibrate_shoulder=args.calibrate_shoulder,
+                     strain_map=_strain_map_checked(args.strain_map))
+
+
+def _strain_map_checked(path):
+    """``--strain-map FILE``: a bad file is one line (exit 2), before any window opens."""
+    if path is not None:
+        from .strain_map import read_strain_map
+        read_strain_map(path)
+    return path
 
 
 def _cmd_gui(args):
@@ -254,10 +318,32 @@ def _cmd_study(args):
 
 def _cmd_analyze(args):
     from .analysis import run_analyze
-    return run_analyze(args.dir, args.out, fig4=args.fig4, delay_source=args.delay_source)
+    return run_analyze(args.dir, args.out, fig4=args.fig4, delay_source=args.delay_source,
+                       strain_map=_strain_map_checked(args.strain_map))
+
+
+def _cmd_compare(args):
+    from .compare import run_compare
+    items = args.paths[0] if len(args.paths) == 1 else args.paths
+    return run_compare(items, out=args.out, participant=args.participant, task=args.task)
+
+
+def _cmd_import_bids(args):
+    from .bids import run_import_bids
+    return run_import_bids(args.dir, args.out)
 
 
 def _cmd_export(args):
+    if args.bids is not None:
+        from .bids import run_export_bids
+        return run_export_bids(args.file, args.bids)
+    if getattr(args, "opensim", False):
+        from .opensim_export import export_opensim
+        print(export_opensim(args.file))
+        return EXIT_OK
+    if getattr(args, "strain_layout", False):
+        from .strain_map import export_strain_layout
+        return export_strain_layout(args.file)
     from .export import run_export
     return run_export(args.file)
 
@@ -267,12 +353,14 @@ def _cmd_replay(args):
     from .session_file import read_session
 
     read_session(args.file)               # a bad file is one line, before any window opens
+    _strain_map_checked(args.strain_map)
     if not os.environ.get("DISPLAY") and sys.platform.startswith("linux"):
         raise UsageError("bullet-therapy replay: needs a display (DISPLAY is not set); "
                          "`bullet-therapy analyze` makes figures without one")
     from .gui import replay_window
 
-    return replay_window.run(args.file, speed=args.speed, close_at_end=args.close_at_end)
+    return replay_window.run(args.file, speed=args.speed, close_at_end=args.close_at_end,
+                             strain_map=args.strain_map)
 
 
 def _cmd_recover(args):
@@ -294,6 +382,8 @@ HANDLERS = {
     "recover": _cmd_recover,
     "calibrate": _cmd_calibrate,
     "export": _cmd_export,
+    "compare": _cmd_compare,
+    "import-bids": _cmd_import_bids,
 }
 
 

@@ -1,4 +1,5 @@
-"""Fuzzing every door where data comes in: serial lines, task files, session files, arguments.
+"""Fuzzing every door where data comes in: serial lines, task files, session files, strain-map
+files, arguments.
 
 Each fuzzer feeds seeded random input to the real entry point and sorts the outcomes into
 *accepted*, *refused* (the documented error: one line, naming the thing and the field) and
@@ -255,6 +256,104 @@ def fuzz_session_files(cases, seed=0):
     return out
 
 
+# -- BIDS datasets (import-bids) ---------------------------------------------------------
+
+_TSV_JUNK = ["x", "", "nan", "NaN", "1e999", "-inf", "n/a", "1_0", "0x10", "９", "1,5", "\x00", "9" * 400]
+
+
+def _corrupt_bids_file(path, rng):
+    """Damage one file of an exported dataset: delete it, flip or cut bytes, or (for JSON,
+    TSV, .npy) change one value, field, row or array in a way a hand edit might."""
+    data = path.read_bytes()
+    r = rng.random()
+    if r < 0.12:
+        path.unlink()
+    elif r < 0.3:
+        b = bytearray(data)
+        for _ in range(rng.randint(1, 8)):
+            if b:
+                b[rng.randrange(len(b))] = rng.getrandbits(8)
+        path.write_bytes(bytes(b))
+    elif r < 0.4:
+        path.write_bytes(data[: rng.randrange(len(data) + 1)])
+    elif path.suffix == ".json":
+        d = json.loads(data)
+        node = d
+        # walk into the session's own block now and then: metadata, scores, grid
+        for key in ("BulletTherapy", rng.choice(["Metadata", "Scores", "SourcePath", "Schema"])):
+            if isinstance(node, dict) and key in node and rng.random() < 0.7 and isinstance(node[key], dict):
+                node = node[key]
+        if isinstance(node, dict) and "Grid" in node and rng.random() < 0.5:
+            node = node["Grid"]
+        target = rng.choice(list(node) + ["junk"]) if isinstance(node, dict) else None
+        if target is not None:
+            if rng.random() < 0.2:
+                node.pop(target, None)
+            else:
+                node[target] = copy.deepcopy(rng.choice(_JUNK + ["../../x.npz", "/abs.npz", [3.0, 2.0, 1.0]]))
+        path.write_text(json.dumps(d, allow_nan=True))
+    elif path.suffix == ".tsv":
+        lines = data.decode("utf-8").split("\n")
+        i = rng.randrange(len(lines))
+        fields = lines[i].split("\t")
+        op = rng.random()
+        if op < 0.6:
+            fields[rng.randrange(len(fields))] = rng.choice(_TSV_JUNK)
+        elif op < 0.8:
+            fields.insert(rng.randrange(len(fields) + 1), "1.0")
+        else:
+            fields = []
+        lines[i] = "\t".join(fields)
+        if rng.random() < 0.2:
+            del lines[rng.randrange(len(lines))]
+        path.write_text("\n".join(lines), encoding="utf-8")
+    elif path.suffix == ".npy":
+        buf = io.BytesIO()
+        value = rng.choice([np.zeros((2, 2)), np.array(["x"]), np.array([{"a": 1}], dtype=object),
+                            np.array(3.0), np.zeros((7, 7, 6), dtype=bool), np.zeros((7, 7, 5))])
+        np.save(buf, value, allow_pickle=True)
+        path.write_bytes(buf.getvalue())
+
+
+def fuzz_bids(cases, seed=0):
+    """Damaged BIDS exports into ``import_bids``: deleted, bit-flipped, cut files; junk sidecar
+    values (metadata, scores, grid, source path); junk, extra and missing TSV fields and rows;
+    pickled and mis-shaped maps. Refused means one line naming a file of the dataset."""
+    from .bids import export_bids, import_bids
+    from .errors import BadInput
+
+    rng = random.Random(seed)
+    out = Outcome("BIDS import")
+    with tempfile.TemporaryDirectory() as tmp:
+        tmp = Path(tmp)
+        (tmp / "src").mkdir()
+        _sample_session(tmp / "src" / "sub-01_task-A_run-1.npz")
+        good = tmp / "good"
+        export_bids(tmp / "src", good)
+        files = sorted(p.relative_to(good) for p in good.rglob("*") if p.is_file())
+        originals = {f: (good / f).read_bytes() for f in files}
+        case = tmp / "case"
+        for k in range(cases):
+            for f, b in originals.items():        # a fresh copy of the dataset
+                (case / f).parent.mkdir(parents=True, exist_ok=True)
+                (case / f).write_bytes(b)
+            # 0-2 different files damaged (each from its good bytes, so edits can parse it)
+            for victim in rng.sample(files, rng.choice([0, 1, 1, 1, 2])):
+                _corrupt_bids_file(case / victim, rng)
+            dest = tmp / f"out{k}"
+            try:
+                import_bids(case, dest)
+                out.accepted += 1
+            except BadInput as e:
+                if _one_line(e) and (str(case) in str(e) or str(dest) in str(e)):
+                    out.refused += 1
+                else:
+                    out.crash(k, e)
+            except Exception as e:   # noqa: BLE001
+                out.crash(k, e)
+    return out
+
+
 # -- the real commands, in subprocesses ----------------------------------------------------
 
 #: Per case: a command that runs longer than this hangs; one that needs more memory blows up.
@@ -266,7 +365,7 @@ _EXPECTED_EXITS = {0, 2, 3, 4}
 _TINY_TASK = {"name": "tiny", "start_deg": [0, 40, 90], "waypoints_deg": [[0, 40, 90], [0, 43, 90]],
               "speed_deg_s": 3.0, "clouds": [{"center_deg": [0, 42, 90], "intensity": 0.8}]}
 
-_WORDS = ["gui", "trial", "study", "analyze", "replay", "recover", "calibrate", "export",
+_WORDS = ["gui", "trial", "study", "analyze", "replay", "recover", "calibrate", "export", "compare",
           "--headless", "--task", "--input", "--audio", "--side", "--participant", "--run", "--seed",
           "--duration", "--t-s", "--realtime", "--discomfort-stop", "--hold-timeout", "--rom",
           "--out", "--participants", "--repetitions", "--tasks", "--jobs", "--csv", "--autostart",
@@ -274,7 +373,8 @@ _WORDS = ["gui", "trial", "study", "analyze", "replay", "recover", "calibrate", 
           "--patient", "@PATIENT", "--gh-offset-mm", "10,0,-5", "1,2", "99,0,0", "--calibrate-shoulder",
           "A", "free", "fam", "nope.json", "sim", "keyboard", "serial:", "serial:auto", "left",
           "middle", "0", "-1", "1", "0.5", "1e9", "nan", "x", "SE<=110", "SE<<3", "", "--", "-h",
-          "@TINY", "@OUT", "@SESSION", "@JOURNAL", "@DIR", "日本", "a b"]
+          "@TINY", "@OUT", "@SESSION", "@SESSION2", "@JOURNAL", "@DIR", "日本", "a b",
+          "--strain-map", "@STRAIN", "@BADSTRAIN", "--strain-layout"]
 
 
 #: Commands that work on the fixtures (`_fixtures`), each fuzzed by a few random edits.
@@ -285,6 +385,10 @@ _BASES = [["trial", "--headless", "--task", "@TINY", "--out", "@OUT"],
           ["study", "--participants", "1", "--repetitions", "1", "--tasks", "@TINY", "--out", "@OUT"],
           ["analyze", "@DIR", "--out", "@OUT"],
           ["export", "@SESSION", "--csv"],
+          ["export", "@SESSION", "--strain-layout"],
+          ["analyze", "@DIR", "--out", "@OUT", "--strain-map", "@STRAIN"],
+          ["compare", "@SESSION", "@SESSION2", "--out", "@OUT"],
+          ["compare", "@DIR", "--participant", "01", "--task", "free", "--out", "@OUT"],
           ["recover", "@JOURNAL"],
           ["replay", "@SESSION"],
           ["calibrate", "serial:auto"]]
@@ -363,11 +467,17 @@ def _fixtures(tmp):
     arrays["intensity"] = np.linspace(0, 1, 50)
     (tmp / "d").mkdir(exist_ok=True)
     write_session(tmp / "d" / "sub-01_task-free_run-1.npz", arrays, example_metadata())
+    arrays["map"][20:26, 20:26, 20:26] = 0.5             # a second session to compare with
+    write_session(tmp / "d" / "sub-01_task-free_run-2.npz", arrays, example_metadata(run=2))
     (tmp / "sub-01_task-x_run-1.journal").write_bytes(b"BTJ1")
+    (tmp / "strain.npy").write_bytes(_npy_bytes(np.ones((48, 45, 36))))
+    (tmp / "bad_strain.npy").write_bytes(_npy_bytes(np.ones((46, 46, 37))))
     return {"@TINY": str(tmp / "tiny.json"), "@PATIENT": str(tmp / "patient.json"), "@OUT": str(tmp / "out"),
             "@DIR": str(tmp / "d"),
             "@SESSION": str(tmp / "d" / "sub-01_task-free_run-1.npz"),
-            "@JOURNAL": str(tmp / "sub-01_task-x_run-1.journal")}
+            "@SESSION2": str(tmp / "d" / "sub-01_task-free_run-2.npz"),
+            "@JOURNAL": str(tmp / "sub-01_task-x_run-1.journal"),
+            "@STRAIN": str(tmp / "strain.npy"), "@BADSTRAIN": str(tmp / "bad_strain.npy")}
 
 
 def fuzz_arguments(cases, seed=0):
@@ -396,7 +506,7 @@ def fuzz_arguments(cases, seed=0):
 
 
 def fuzz_files_through_commands(cases, seed=0):
-    """Corrupted session files and journals through the real ``analyze``, ``export``,
+    """Corrupted session files, journals and strain maps through the real ``analyze``, ``export``,
     ``replay`` (in a window on a private Xvfb when there is one, closing at the end) and
     ``recover``, each in its own subprocess with a time and a memory limit."""
     rng = random.Random(seed)
@@ -406,6 +516,8 @@ def fuzz_files_through_commands(cases, seed=0):
     with tempfile.TemporaryDirectory() as tmp, xvfb("-screen", "0", "1280x1024x24") as display:
         tmp = Path(tmp)
         good = Path(_sample_session(tmp / "good.npz")).read_bytes()
+        strain_rng = random.Random(seed + 1)
+        good_strain = _npy_bytes(np.zeros((48, 45, 36)))
         for k in range(cases):
             case = tmp / f"case{k}"
             case.mkdir()
@@ -425,6 +537,11 @@ def fuzz_files_through_commands(cases, seed=0):
                     "export": ["export", str(path), "--csv"],
                     "replay": ["replay", str(path), "--speed", "50", "--close-at-end"],
                     "recover": ["recover", str(case), "--out", str(case / "rec")]}[command]
+            # half the analyses also get a mutated strain map (its own generator: the cases
+            # above stay what they were)
+            if command == "analyze" and strain_rng.random() < 0.5:
+                (case / "strain.npy").write_bytes(_strain_case(strain_rng, good_strain))
+                argv += ["--strain-map", str(case / "strain.npy")]
             _judge(out, argv, _run_command(argv, cwd=case, display=display if command == "replay" else None))
     return out
 
@@ -467,8 +584,94 @@ def _corrupt_journal(rng):
     return data
 
 
+# -- strain-map files ---------------------------------------------------------------------
+
+def _npy_bytes(array):
+    buf = io.BytesIO()
+    np.save(buf, array, allow_pickle=True)
+    return buf.getvalue()
+
+
+def _strain_case(rng, good):
+    from .strain_map import THEIR_SHAPE
+
+    r = rng.random()
+    if r < 0.2:                                      # flipped bytes, in the header or the data
+        data = bytearray(good)
+        for _ in range(rng.randint(1, 12)):
+            k = rng.randrange(128) if rng.random() < 0.6 else rng.randrange(len(data))
+            data[k] = rng.getrandbits(8)
+        return bytes(data)
+    if r < 0.3:                                      # cut short, or junk after the array
+        return good[: rng.randrange(len(good))] if rng.random() < 0.7 else good + b"\0" * rng.randint(1, 64)
+    if r < 0.45:                                     # another shape
+        shape = list(THEIR_SHAPE)
+        for _ in range(rng.randint(1, 2)):
+            op = rng.random()
+            if op < 0.4 and shape:
+                shape[rng.randrange(len(shape))] += rng.choice([-1, 1, -3])
+            elif op < 0.7:
+                shape.insert(rng.randrange(len(shape) + 1), rng.randint(0, 2))
+            elif shape:
+                shape.pop(rng.randrange(len(shape)))
+        shape = [max(0, n) for n in shape]
+        return _npy_bytes(np.zeros(shape))
+    if r < 0.6:                                      # another dtype
+        dt = rng.choice(["<i8", "<u1", "?", "<c16", "<U3", "V8", "<M8[s]", "O", "<f2", ">f8", "<f4"])
+        if dt == "O":
+            return _npy_bytes(np.full(THEIR_SHAPE, rng.choice([None, 1.0, "x"]), dtype=object))
+        return _npy_bytes(np.zeros(THEIR_SHAPE, dtype=dt))
+    if r < 0.7:                                      # not a .npy at all
+        return rng.choice([b"", b"\x93NUMPY", b"PK\x03\x04" + bytes(40), b"AR,PE,SE\n",
+                           bytes(rng.getrandbits(8) for _ in range(rng.randint(0, 200)))])
+    if r < 0.8:                                      # special values
+        a = np.random.default_rng(rng.getrandbits(32)).random(THEIR_SHAPE)
+        for _ in range(rng.randint(1, 4)):
+            a[tuple(rng.randrange(n) for n in THEIR_SHAPE)] = rng.choice(
+                [np.nan, np.inf, -np.inf, -1.0, 1e308, 0.0])
+        return _npy_bytes(a)
+    a = np.random.default_rng(rng.getrandbits(32)).random(THEIR_SHAPE)      # valid
+    if rng.random() < 0.3:
+        a = np.asfortranarray(a.astype(rng.choice([np.float32, np.float64])))
+    return _npy_bytes(a)
+
+
+def fuzz_strain_maps(cases, seed=0):
+    """Mutated strain-map files (`bullet_therapy.strain_map`): flipped and missing bytes,
+    other shapes and dtypes, pickled object arrays, other formats, special values. A file
+    read must also resample, normalise and combine without a crash."""
+    from .discomfort_map import grid_axes
+    from .strain_map import StrainMapError, combined, normalised, read_strain_map, to_our_grid
+
+    rng = random.Random(seed)
+    out = Outcome("strain maps")
+    good = _npy_bytes(np.zeros((48, 45, 36)))
+    ours = grid_axes(4.0)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "strain.npy"
+        for _ in range(cases):
+            data = _strain_case(rng, good)
+            path.write_bytes(data)
+            try:
+                a = read_strain_map(path)
+                o = to_our_grid(normalised(a), ours)
+                c = combined(np.zeros(o.shape), o)
+                if not (np.nanmax(c, initial=0.0) <= 1.0 and np.nanmin(c, initial=0.0) >= 0.0):
+                    raise AssertionError("combined map outside [0, 1]")
+                out.accepted += 1
+            except StrainMapError as e:
+                if _one_line(e) and str(e).startswith(f"{path}: strain map: "):
+                    out.refused += 1
+                else:
+                    out.crash(data[:80], e)
+            except Exception as e:   # noqa: BLE001
+                out.crash(data[:80], e)
+    return out
+
+
 FUZZERS = {"serial": fuzz_serial, "tasks": fuzz_tasks, "patients": fuzz_patients,
-           "sessions": fuzz_session_files,
+           "strain maps": fuzz_strain_maps,
+           "sessions": fuzz_session_files, "bids": fuzz_bids,
            "arguments": fuzz_arguments, "file commands": fuzz_files_through_commands}
 #: Doors whose cases each start a Python process (about a second each): fewer of them.
 _SLOW = {"arguments": 20, "file commands": 20}
@@ -481,7 +684,7 @@ def main(argv=None):
     a = ap.parse_args(argv)
     crashed = 0
     for name, fuzzer in FUZZERS.items():
-        n = a.cases if name != "sessions" else max(1, a.cases // 10)
+        n = a.cases if name not in ("sessions", "bids") else max(1, a.cases // 10)
         n = max(1, n // _SLOW[name]) if name in _SLOW else n
         t0 = time.perf_counter()
         o = fuzzer(n, a.seed)

@@ -317,6 +317,12 @@ class TrialLoop:
             if timeout is not None and self.hold.still_for(t) > timeout:
                 self.ended = "hold_timeout"
                 self.event("hold_timeout", f"held still longer than {timeout:g} s")
+            # Headless, a patient whose discomfort on the path is above the level is held,
+            # released and held again for ever: the trial ends at three times its length.
+            if timeout is not None and self.ended is None and t > HOLD_CYCLE_LIMIT * self.duration_s:
+                self.ended = "hold_limit"
+                self.event("hold_limit", f"held back so often that the trial lasted {HOLD_CYCLE_LIMIT:g} x its "
+                                         f"path ({t:.1f} s)")
         if self.watchdog.update(t, i, self.source.healthy) and rate > 0:
             rate = 0.0       # never advance on a stale input
         self.rate = rate
@@ -387,6 +393,9 @@ def _plain(v):
     """A 3-vector as a JSON list (None stays None)."""
     return None if v is None else [float(x) for x in np.asarray(v, dtype=float).reshape(3)]
 
+
+#: A headless trial held back (discomfort holds) this many times its length ends.
+HOLD_CYCLE_LIMIT = 3.0
 
 #: The logged quantities of one sample, in the order a journal stores them.
 SAMPLE_COLUMNS = {"t": 1, "alpha_hat_deg": 3, "alpha_true_deg": 3, "alpha_ref_deg": 3,

@@ -157,7 +157,8 @@ def test_crafted_journals_are_one_line_each(tmp_path):
         assert sum(f"task-{name}_" in line for line in lines) == 1
 
 
-@pytest.mark.parametrize("command", ["study", "recover", "analyze", "trial", "export", "calibrate"])
+@pytest.mark.parametrize("command", ["study", "recover", "analyze", "trial", "export", "calibrate",
+                                     "compare", "import-bids"])
 def test_every_option_has_help_text(command):
     r = cli(command, "--help")
     assert r.returncode == 0

@@ -6,13 +6,14 @@ the argument and file-command doors run the real command line in a subprocess pe
 
 import pytest
 
-from bullet_therapy.fuzz import (fuzz_arguments, fuzz_files_through_commands, fuzz_serial,
-                                 fuzz_patients, fuzz_session_files, fuzz_tasks)
+from bullet_therapy.fuzz import (fuzz_arguments, fuzz_bids, fuzz_files_through_commands, fuzz_serial,
+                                 fuzz_patients, fuzz_session_files, fuzz_strain_maps, fuzz_tasks)
 
 
 @pytest.mark.parametrize("fuzzer, cases", [(fuzz_serial, 5000), (fuzz_tasks, 2000),
-                                           (fuzz_patients, 2000),
-                                           (fuzz_session_files, 300), (fuzz_arguments, 14),
+                                           (fuzz_patients, 2000), (fuzz_strain_maps, 300),
+                                           (fuzz_session_files, 300), (fuzz_bids, 60),
+                                           (fuzz_arguments, 14),
                                            (fuzz_files_through_commands, 12)])
 def test_no_door_crashes_and_each_both_accepts_and_refuses(fuzzer, cases):
     out = fuzzer(cases, seed=1)

@@ -187,3 +187,27 @@ def test_compliant_mode_has_every_impedance_parameter_zero():
         assert np.all(w._G[:, 0:19] == 0) and np.all(w._G[:, 19:26] == 0)   # K, D, P_N and D_N
     finally:
         w.close()
+
+
+def test_a_hold_the_patient_never_gets_past_ends_a_headless_trial(tmp_path):
+    """Discomfort above the level across the path: the delay-aware hold backs off (the felt level
+    at the held pose below the level), releases, advances and holds again; headless, the trial
+    ends at HOLD_CYCLE_LIMIT times its length (saved, exit 0) instead of for ever."""
+    from bullet_therapy.session import HOLD_CYCLE_LIMIT
+
+    task = tmp_path / "wall.json"
+    task.write_text(json.dumps({"name": "wall", "start_deg": [0, 30, 90], "waypoints_deg": [[0, 60, 90]],
+                                "speed_deg_s": 6.0, "clouds": [{"center_deg": [0, 50, 90], "intensity": 0.8}]}))
+    pfile = tmp_path / "p.json"
+    pfile.write_text(json.dumps({"name": "pw", "discomfort_clouds": [
+        {"center_deg": [0, 60, 90], "intensity": 1.0, "sigma_deg": [30, 10, 30]}],
+        "response": {"delay_s": 0.5, "gain": 0.8, "noise_sd": 0.0}}))
+    r = _cli("trial", "--headless", "--task", str(task), "--patient", str(pfile), "--discomfort-stop", "0.4",
+             "--hold-timeout", "100", "--hold-delay", "0.6", "--hold-gain", "0.8", "--out", str(tmp_path / "runs"))
+    assert r.returncode == 0, r.stderr
+    assert "ended: hold_limit" in r.stdout
+    s = read_session(next((tmp_path / "runs").glob("*.npz")))
+    kinds = [e["kind"] for e in s.events]
+    assert kinds.count("discomfort_hold") >= 2 and kinds[-1] == "hold_limit"
+    assert s.t[-1] == pytest.approx(HOLD_CYCLE_LIMIT * s.metadata["duration_s"], abs=0.05)
+    assert s.metadata["discomfort_hold"]["delay_s"] == 0.6

@@ -18,7 +18,9 @@ Layout, top to bottom, left to right:
 - the maps: the map being drawn (with the trail of estimated states, paper Fig. 4) and the task's
   reference map (operator only), both with the reference path and numbered phases (Fig. 6),
   and the view: the PE x SE layer at a chosen AR, the maximum over AR, or the AR x SE
-  cross-section at a chosen PE (Fig. 3);
+  cross-section at a chosen PE (Fig. 3); with ``--strain-map FILE`` the right-hand map shows,
+  at the operator's choice, the reference, the strain map (normalised) or the combined map
+  (`bullet_therapy.strain_map.StrainViews`);
 - the live column: the 3-D camera view, the participant's input, a 10 s strip chart of input and
   reference intensity, the beep lamp, the shoulder state, the robot, the input device, timing.
 
@@ -40,6 +42,7 @@ from tkinter import filedialog, messagebox, ttk
 import numpy as np
 
 from bullet_therapy.errors import BadInput
+from bullet_therapy.strain_map import SECOND_VIEWS, StrainViews
 
 from .map_view import MapView, Trail, View, ppm_bytes
 from .participant_window import ParticipantWindow
@@ -327,6 +330,10 @@ class OperatorApp:
                                   command=lambda: self.start_trial(task="fam"))
         self.btn_fam.grid(row=row, column=0, columnspan=3, sticky="we", pady=(10, 2))
         row += 1
+        self.btn_compare = ttk.Button(setup, text="Compare with the last session",
+                                      command=self.compare_last)
+        self.btn_compare.grid(row=row, column=0, columnspan=3, sticky="we", pady=(2, 2))
+        row += 1
         prot = ttk.LabelFrame(setup, text="Study protocol (participant above)", padding=(6, 2),
                               style="Section.TLabelframe")
         prot.grid(row=row, column=0, columnspan=3, sticky="we", pady=(6, 0))
@@ -385,6 +392,19 @@ class OperatorApp:
                            ("AR x SE cross-section at PE", "section")):
             ttk.Radiobutton(vc, text=text, value=mode, variable=self.var_view,
                             command=self._view_changed).pack(side="left", padx=(0, 8))
+        # --strain-map: the right-hand view shows the reference, the strain or the combined map
+        self.strain = StrainViews(a.strain_map) if getattr(a, "strain_map", None) else None
+        self.var_second = tk.StringVar(r, "reference")
+        self._held_note = None
+        if self.strain is not None:
+            self.strain.on(4.0)          # read now: the CLI has checked the file already
+            sv = ttk.Frame(centre)
+            sv.pack(fill="x")
+            ttk.Label(sv, text="Right-hand map:").pack(side="left", padx=(0, 4))
+            for text, choice in (("reference", "reference"), (SECOND_VIEWS["strain"], "strain"),
+                                 ("combined", "combined")):
+                ttk.Radiobutton(sv, text=text, value=choice, variable=self.var_second,
+                                command=self._second_changed).pack(side="left", padx=(0, 8))
         self.var_ar = tk.DoubleVar(r, 0.0)
         self.var_pe = tk.DoubleVar(r, 40.0)
         vc2 = ttk.Frame(centre)
@@ -588,6 +608,27 @@ class OperatorApp:
     def _cue_changed(self):
         self.participant.set_visual_cue(self.var_cue.get())
 
+    def show_second(self, choice):
+        """The right-hand map: \"reference\", \"strain\" or \"combined\" (with --strain-map)."""
+        self.var_second.set(choice)
+        self._second_changed()
+
+    def _second_changed(self):
+        choice = self.var_second.get()
+        self.ref_view.set_title(SECOND_VIEWS.get(choice) or "Reference map of the task (operator only)")
+        if choice == "reference" and self._held_note is not None:
+            self.ref_view.set_note(self._held_note)          # e.g. "no reference map (free mode)"
+            self._held_note = None
+        elif choice != "reference" and self._held_note is None:
+            self._held_note = getattr(self.ref_view, "_note", "")
+            self.ref_view.set_note("")
+        self._next_frame = 0.0
+
+    def _second_map(self, dmap, reference):
+        if self.strain is None:
+            return reference
+        return self.strain.second(self.var_second.get(), dmap, reference)
+
     def _view_changed(self):
         res = self.loop.map.resolution_deg if self.loop is not None else 4.0
         ar = round(self.var_ar.get() / res) * res
@@ -641,6 +682,8 @@ class OperatorApp:
         self.btn_end.configure(state="normal" if self.state in ("running", "paused") else "disabled")
         unsaved = self.loop is not None and self.saved_path is None and self.state == "ended"
         self.btn_save.configure(state="normal" if unsaved else "disabled")
+        self.btn_compare.configure(state="normal" if not trial and len(self._compare_candidates()) >= 2
+                                   else "disabled")
         label = {"idle": "READY", "preparing": "PREPARING", "running": "RUNNING", "paused": "PAUSED",
                  "ended": "ENDED", "stopped": "STOPPED", "break": "BREAK", "complete": "COMPLETE"}
         shown = "stopped" if (self.loop is not None and self.loop.stopped) else self.state
@@ -891,6 +934,57 @@ class OperatorApp:
         self._set_status(f"saved {path}" + (f" ({saved.note})" if saved.note else ""))
         self._refresh_controls()
         return True
+
+    # ------------------------------------------------------------------ progress (issue 15)
+    def _compare_who(self):
+        """(output folder, participant, task label) of the set-up, for `compare_last`."""
+        choice = self.var_task.get()
+        task = choice
+        if choice == "file":
+            # a task file's label is its sanitised name: taken from the last saved trial's file
+            # name (cheap; loading the file here would check its path on every refresh)
+            from bullet_therapy.session_file import parse_session_name
+            parsed = parse_session_name(self.saved_path) if self.saved_path else None
+            task = parsed[1] if parsed else None
+        folder = self.var_out.get().strip() or "runs"
+        return folder, self.var_participant.get().strip() or "01", task
+
+    def _compare_candidates(self):
+        folder, participant, task = self._compare_who()
+        if task is None:
+            return []
+        from bullet_therapy.compare import sessions_of
+        return sessions_of(folder, participant, task)
+
+    def compare_last(self):
+        """Compare the last two saved sessions of the set-up's participant and task
+        (`bullet_therapy.compare`): the summary line in the status bar, the figure in a window."""
+        from bullet_therapy.compare import compare_files, last_two
+
+        folder, participant, task = self._compare_who()
+        try:
+            result = compare_files(last_two(folder, participant, task or "?"), stream=sys.stderr)
+        except BadInput as e:
+            self._set_status(f"compare: {e}")
+            self.compare_result = None
+            return None
+        self.compare_result = result
+        self._set_status(result.line)
+        png = next((p for p in result.files if p.suffix == ".png"), None)
+        if png is not None:
+            win = tk.Toplevel(self.root)
+            win.title(f"bullet_therapy - compare: {result.line.split(':')[0]}")
+            self._compare_photo = tk.PhotoImage(master=win, file=str(png))
+            photo = self._compare_photo
+            if photo.width() > 1400:      # the 150 dpi figure: halve it to fit a laptop screen
+                photo = photo.subsample(2, 2)
+                self._compare_photo = photo
+            ttk.Label(win, image=photo).pack()
+            ttk.Label(win, text=result.line, style="Sub.TLabel", wraplength=photo.width()).pack(
+                anchor="w", padx=6, pady=4)
+            win.bind("<Escape>", lambda e: win.destroy())
+            self.compare_window = win
+        return result
 
     # ------------------------------------------------------------------ the study protocol
     def start_protocol(self, tasks=None, repetitions=None, participant=None):
@@ -1332,8 +1426,9 @@ class OperatorApp:
         loop, d = self.loop, self.driver
         self.frames.hit()
         if loop is None:
-            if getattr(self, "_preview", None) is not None:
-                self.ref_view.show(self._preview, self.view)
+            second = self._second_map(None, getattr(self, "_preview", None))
+            if second is not None:
+                self.ref_view.show(second, self.view)
             return
         last = loop.last
         i = last.get("intensity", 0.0)
@@ -1349,7 +1444,7 @@ class OperatorApp:
             self.strip.set(ts, ii, rr, last.get("t", t_now))
         if self.map_view.show(loop.map, self.view):
             self.map_puts.hit()
-        self.ref_view.show(loop.reference, self.view)
+        self.ref_view.show(self._second_map(loop.map, loop.reference), self.view)
         alpha_hat, alpha_ref = last.get("alpha_hat"), last.get("alpha_ref")
         self.map_view.set_state(alpha_hat, alpha_ref)
         self.map_view.set_trail(self.trail)

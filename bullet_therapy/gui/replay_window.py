@@ -3,6 +3,8 @@
 The map grows again with its trail, beside the task's reference map, with the input bar and
 the last 10 s of input and reference intensity. Space pauses, + and - change the speed,
 Escape or Ctrl+Q (or closing the window) quit. The science is `bullet_therapy.replay.Replay`.
+With ``--strain-map FILE`` the right-hand view shows, at the operator's choice, the reference
+map, the strain map (normalised) or the combined map (`bullet_therapy.strain_map`).
 """
 
 from __future__ import annotations
@@ -12,6 +14,7 @@ import tkinter as tk
 from tkinter import ttk
 
 from bullet_therapy.replay import Replay
+from bullet_therapy.strain_map import SECOND_VIEWS, StrainViews
 
 from .map_view import MapView, Trail, View
 from .widgets import InputBar, StripChart
@@ -23,8 +26,12 @@ TICK_MS = 33
 class ReplayWindow:
     """The replay window; `run` plays until the end or until it is closed."""
 
-    def __init__(self, path, speed=1.0, root=None, close_at_end=False):
+    def __init__(self, path, speed=1.0, root=None, close_at_end=False, strain_map=None):
         self.replay = Replay(path)
+        # --strain-map: the right-hand view shows the reference, the strain or the combined map
+        self.strain = StrainViews(strain_map) if strain_map is not None else None
+        if self.strain is not None:
+            self.strain.on(self.replay.map.resolution_deg)     # a bad file fails here, not mid-play
         self.root = root or tk.Tk(className="bullet_therapy")
         self.root.title(f"bullet_therapy - replay - {self.replay.session.path.name}")
         self.speed = float(speed)
@@ -67,12 +74,36 @@ class ReplayWindow:
         path = _path_of(s)
         for v in (self.map_view, self.ref_view):
             v.set_path(path)
+        self.var_second = tk.StringVar(self.root, "reference")
+        if self.strain is not None:
+            sv = ttk.Frame(top)
+            sv.pack(fill="x")
+            ttk.Label(sv, text="Right-hand map:").pack(side="left", padx=(0, 4))
+            for text, choice in (("reference", "reference"), (SECOND_VIEWS["strain"], "strain"),
+                                 ("combined", "combined")):
+                ttk.Radiobutton(sv, text=text, value=choice, variable=self.var_second,
+                                command=self._second_changed).pack(side="left", padx=(0, 8))
         low = ttk.Frame(top)
         low.pack(fill="x")
         self.bar = InputBar(low, orient="horizontal", length=260, thickness=30)
         self.bar.pack(side="left", anchor="n")
         self.strip = StripChart(low, width=640, height=170)
         self.strip.pack(side="left", padx=8)
+
+    def show_second(self, choice):
+        """The right-hand map: \"reference\", \"strain\" or \"combined\" (with --strain-map)."""
+        self.var_second.set(choice)
+        self._second_changed()
+
+    def _second_changed(self):
+        choice = self.var_second.get()
+        self.ref_view.set_title(SECOND_VIEWS.get(choice) or "Reference map of the task")
+
+    def _second_map(self):
+        r = self.replay
+        if self.strain is None:
+            return r.reference
+        return self.strain.second(self.var_second.get(), r.map, r.reference)
 
     def toggle(self):
         self.paused = not self.paused
@@ -95,7 +126,7 @@ class ReplayWindow:
         if last:
             self.trail.add(last["alpha_hat"])
             self.map_view.show(r.map, self.view)
-            self.ref_view.show(r.reference, self.view)
+            self.ref_view.show(self._second_map(), self.view)
             for v in (self.map_view, self.ref_view):
                 v.set_state(last["alpha_hat"], last["alpha_ref"])
             self.map_view.set_trail(self.trail)
@@ -125,7 +156,7 @@ def _path_of(session):
     return phase_waypoints(session.alpha_ref_deg, float(session.metadata.get("t_s", 0.01)))
 
 
-def run(file, speed=1.0, close_at_end=False):
+def run(file, speed=1.0, close_at_end=False, strain_map=None):
     """``bullet-therapy replay FILE.npz [--speed X]``; a display that cannot be reached is
     one line (UsageError, exit 2), not a traceback."""
     from bullet_therapy.errors import UsageError
@@ -135,4 +166,5 @@ def run(file, speed=1.0, close_at_end=False):
     except tk.TclError as e:
         raise UsageError(f"bullet-therapy replay: cannot open a window ({str(e).splitlines()[0]}); "
                          "`bullet-therapy analyze` makes figures without one") from None
-    return ReplayWindow(file, speed=speed, root=root, close_at_end=close_at_end).run()
+    return ReplayWindow(file, speed=speed, root=root, close_at_end=close_at_end,
+                        strain_map=strain_map).run()
