@@ -54,6 +54,21 @@ def _one_line(message):
     return "\n" not in str(message) and str(message).strip() != ""
 
 
+def _judge_definition(out, build, refusal, data):
+    """One mutated definition through its validator ``build(data, source=...)``: accepted, or
+    refused with one line (a ``refusal``) naming the file; anything else is a crash."""
+    try:
+        build(data, source="fuzz.json")
+        out.accepted += 1
+    except refusal as e:
+        if _one_line(e) and str(e).startswith("fuzz.json: "):
+            out.refused += 1
+        else:
+            out.crash(data, e)
+    except Exception as e:   # noqa: BLE001
+        out.crash(data, e)
+
+
 # -- serial lines -----------------------------------------------------------------------
 
 def _random_line(rng, clock):
@@ -130,16 +145,7 @@ def fuzz_tasks(cases, seed=0):
                 inner = data[key]
                 i = rng.randrange(len(inner))
                 inner[i] = copy.deepcopy(rng.choice(_JUNK + [[rng.uniform(-300, 300) for _ in range(3)]]))
-        try:
-            Task.from_dict(data, source="fuzz.json")
-            out.accepted += 1
-        except TaskError as e:
-            if _one_line(e) and str(e).startswith("fuzz.json: "):
-                out.refused += 1
-            else:
-                out.crash(data, e)
-        except Exception as e:   # noqa: BLE001
-            out.crash(data, e)
+        _judge_definition(out, Task.from_dict, TaskError, data)
     return out
 
 
@@ -175,16 +181,7 @@ def fuzz_patients(cases, seed=0):
                     _JUNK + [[rng.uniform(-300, 300) for _ in range(3)]]))
             elif key == "gh_offset_mm":
                 data[key] = [rng.uniform(-80, 80) for _ in range(3)]
-        try:
-            Patient.from_dict(data, source="fuzz.json")
-            out.accepted += 1
-        except PatientError as e:
-            if _one_line(e) and str(e).startswith("fuzz.json: "):
-                out.refused += 1
-            else:
-                out.crash(data, e)
-        except Exception as e:   # noqa: BLE001
-            out.crash(data, e)
+        _judge_definition(out, Patient.from_dict, PatientError, data)
     return out
 
 
