@@ -14,22 +14,7 @@ import pytest
 
 from bullet_therapy.session_file import SessionFileError, example_metadata, read_session, write_session
 
-ROOT = Path(__file__).resolve().parents[1]
-
-
-def cli(*argv, env=None, timeout=60):
-    r = subprocess.run([sys.executable, str(ROOT / "run_app.py"), *argv], capture_output=True, text=True,
-                       timeout=timeout, env=env)
-    return r
-
-
-def one_line_exit_2(r, *words):
-    assert r.returncode == 2, (r.returncode, r.stderr[-500:])
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr[-500:]
-    for w in words:
-        assert w in lines[0], lines[0]
-    return lines[0]
+from cli_helpers import ROOT, cli, one_line_exit_2
 
 
 @pytest.mark.parametrize("pid", ["日本", "", "a" * 300, "a b c", "sub-01", "x_y"])

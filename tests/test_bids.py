@@ -16,24 +16,11 @@ from bullet_therapy.bids import BidsError, export_bids, import_bids
 from bullet_therapy.session_file import (ARRAY_KEYS, empty_arrays, example_metadata, read_session,
                                          write_session)
 
-ROOT = Path(__file__).resolve().parents[1]
+from cli_helpers import cli, one_line_exit_2
+
 TINY = {"name": "tiny", "start_deg": [0, 40, 90], "waypoints_deg": [[0, 40, 90], [0, 43, 90]],
         "speed_deg_s": 3.0, "clouds": [{"center_deg": [0, 42, 90], "intensity": 0.8}]}
 MOTION = "sub-01/motion/sub-01_task-tiny_tracksys-robot_run-1"
-
-
-def cli(*argv, timeout=120):
-    return subprocess.run([sys.executable, str(ROOT / "run_app.py"), *argv], capture_output=True, text=True,
-                          timeout=timeout)
-
-
-def one_line_exit_2(r, *words):
-    assert r.returncode == 2, (r.returncode, r.stderr[-500:])
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr[-500:]
-    for w in words:
-        assert w in lines[0], lines[0]
-    return lines[0]
 
 
 @pytest.fixture(scope="module")

@@ -3,9 +3,6 @@ on two short trials, and its bad inputs (one line, exit 2)."""
 
 import json
 import math
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -15,23 +12,17 @@ from bullet_therapy.compare import (DEFAULT_NOISE, K_SPREAD, changes, compare_fi
 from bullet_therapy.errors import BadInput
 from bullet_therapy.session_file import empty_arrays, example_metadata, read_session, write_session
 
-ROOT = Path(__file__).resolve().parents[1]
+from cli_helpers import cli
+from cli_helpers import one_line_exit_2 as _one_line_exit_2
+
 AXES = (np.arange(-8, 9, 4.0), np.arange(20, 61, 4.0), np.arange(80, 101, 4.0))
 
 
-def cli(*argv, timeout=120):
-    return subprocess.run([sys.executable, str(ROOT / "run_app.py"), *argv], capture_output=True,
-                          text=True, timeout=timeout)
-
-
 def one_line_exit_2(r, *words):
-    assert r.returncode == 2, (r.returncode, r.stderr[-500:])
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr[-500:]
+    """The shared refusal check, and nothing on stdout."""
+    line = _one_line_exit_2(r, *words)
     assert r.stdout.strip() == ""
-    for w in words:
-        assert w in lines[0], lines[0]
-    return lines[0]
+    return line
 
 
 def cloud(center, intensity=0.6, sigma=(8.0, 6.0, 6.0), axes=AXES):

@@ -3,12 +3,11 @@
 
 import json
 import math
-import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+
+from cli_helpers import cli
 
 from bullet_therapy.metrics import recovery_error, recovery_region
 from bullet_therapy.participant import ParticipantModel
@@ -17,7 +16,6 @@ from bullet_therapy.patient import (COHORT, Patient, PatientError, PatientRespon
 from bullet_therapy.session_file import read_session
 from bullet_therapy.tasks import Cloud
 
-ROOT = Path(__file__).resolve().parents[1]
 
 GOOD = {"name": "p01",
         "discomfort_clouds": [{"center_deg": [0, 50, 95], "intensity": 0.8, "sigma_deg": [15, 10, 10]}],
@@ -26,8 +24,7 @@ GOOD = {"name": "p01",
 
 
 def _cli(*argv, timeout=300):
-    return subprocess.run([sys.executable, str(ROOT / "run_app.py"), *argv], capture_output=True,
-                          text=True, timeout=timeout)
+    return cli(*argv, timeout=timeout)
 
 
 def test_felt_is_the_max_of_the_gaussians_worked_by_hand():
