@@ -20,7 +20,7 @@ from functools import cached_property
 
 import numpy as np
 
-from . import iiwa
+from . import ik_cache, iiwa
 from .shoulder import BraceTie, UPPER_ARM_M, check_state, elbow_pose
 from .errors import BadInput
 
@@ -120,6 +120,31 @@ def _seeds(rng, n):
     return base + rand
 
 
+def ik_restarts(p, R, seed=0, restarts=24):
+    """The distinct IK solutions (more than 10 deg apart) of flange pose ``(p, R)`` from
+    ``restarts`` starting postures (`_seeds`, drawn with ``seed``), each settled in the null
+    space away from the joint limits: a list of ``(q, margin_deg)``, best margin first.
+    Deterministic in its arguments, about 0.5 s: kept on disk (`bullet_therapy.ik_cache`)."""
+    def compute():
+        rng = np.random.default_rng(seed)
+        found = []
+        for q0 in _seeds(rng, restarts):
+            q, err = iiwa.ik(p, R, q0, iters=300)
+            if err >= IK_TOL:
+                continue
+            # let the limit-avoidance term settle the null-space posture
+            q, err = iiwa.ik(p, R, q, iters=600, nullspace_steps=150)
+            if err < IK_TOL and all(np.max(np.abs(q - f[0])) > np.radians(10) for f in found):
+                found.append((q, iiwa.joint_margin_deg(q)))
+        found.sort(key=lambda f: -f[1])
+        return {"q": np.array([q for q, _ in found]).reshape(len(found), 7),
+                "margin_deg": np.array([m for _, m in found], dtype=float)}
+
+    got = ik_cache.cached("ik_restarts", {"p": np.asarray(p, dtype=float), "R": np.asarray(R, dtype=float),
+                                          "seed": int(seed), "restarts": int(restarts), "tol": IK_TOL}, compute)
+    return [(q, float(m)) for q, m in zip(got["q"], got["margin_deg"])]
+
+
 def solve_state(alpha_deg, side, placement, tie=BraceTie(), upper_arm_m=UPPER_ARM_M, q_seed=None,
                 restarts=24, seed=0, all_solutions=False):
     """IK for one shoulder state. With ``q_seed`` a single seeded solve; otherwise restarts,
@@ -130,17 +155,7 @@ def solve_state(alpha_deg, side, placement, tie=BraceTie(), upper_arm_m=UPPER_AR
     if q_seed is not None:
         q, err = iiwa.ik(p, R, q_seed, iters=100, nullspace_steps=NULLSPACE_STEPS_PER_DEG)
         return (q if err < IK_TOL else None), iiwa.joint_margin_deg(q), err
-    rng = np.random.default_rng(seed)
-    found = []
-    for q0 in _seeds(rng, restarts):
-        q, err = iiwa.ik(p, R, q0, iters=300)
-        if err >= IK_TOL:
-            continue
-        # let the limit-avoidance term settle the null-space posture
-        q, err = iiwa.ik(p, R, q, iters=600, nullspace_steps=150)
-        if err < IK_TOL and all(np.max(np.abs(q - f[0])) > np.radians(10) for f in found):
-            found.append((q, iiwa.joint_margin_deg(q)))
-    found.sort(key=lambda f: -f[1])
+    found = ik_restarts(p, R, seed, restarts)
     if all_solutions:
         return found
     if not found:
@@ -184,15 +199,13 @@ def _follow(dense, q0, side, placement, tie, upper_arm_m):
     return qs, margins, None
 
 
-_CHECKED = {}          # memo of check_path: (arguments) -> joint path; it is deterministic
-
-
 def check_path(path_deg, side="left", placement=None, tie=BraceTie(), upper_arm_m=UPPER_ARM_M,
                margin_deg=MARGIN_DEG, q_start=None, max_step_deg=1.0, candidates=8):
     """Check that the robot can follow a whole shoulder-space path, before anything moves.
 
-    Memoised: a study asks the same question for every repetition of a task (about 1 s of
-    IK each time), and the answer depends on the arguments alone.
+    Kept on disk (`bullet_therapy.ik_cache`): every trial and every repetition of a study
+    asks the same question (about 1 s of IK each time), and the answer depends on the
+    arguments alone.
 
     ``path_deg``: (M, 3) states [AR, PE, SE] (waypoints or a sampled trajectory; the path
     between consecutive states is checked every ``max_step_deg``). The IK is followed along
@@ -203,15 +216,13 @@ def check_path(path_deg, side="left", placement=None, tie=BraceTie(), upper_arm_
     ValueError for a state outside the anatomical ranges.
     """
     a = np.ascontiguousarray(np.asarray(path_deg, dtype=float))
-    qs_key = None if q_start is None else np.asarray(q_start, dtype=float).tobytes()
-    key = (a.shape, a.tobytes(), side, repr(placement), repr(tie), float(upper_arm_m),
-           float(margin_deg), qs_key, float(max_step_deg), int(candidates))
-    if key not in _CHECKED:
-        if len(_CHECKED) > 64:
-            _CHECKED.clear()
-        _CHECKED[key] = _check_path(a, side, placement, tie, upper_arm_m, margin_deg, q_start,
-                                    max_step_deg, candidates)
-    return _CHECKED[key].copy()
+    pl = Placement.default(side) if placement is None else placement
+    fields = {"path_deg": a, "side": str(side), "gh_m": tuple(pl.gh_m), "facing_deg": pl.facing_deg,
+              "mount_deg": tie.mount_deg, "offset_m": tuple(tie.offset_m), "upper_arm_m": upper_arm_m,
+              "margin_deg": margin_deg, "q_start": None if q_start is None else np.asarray(q_start, dtype=float),
+              "max_step_deg": max_step_deg, "candidates": int(candidates)}
+    return ik_cache.cached("check_path", fields, lambda: {"q": _check_path(
+        a, side, pl, tie, upper_arm_m, margin_deg, q_start, max_step_deg, candidates)})["q"]
 
 
 def _check_path(path_deg, side, placement, tie, upper_arm_m, margin_deg, q_start, max_step_deg,

@@ -43,7 +43,7 @@ from .impedance import (arm_support_wrench, damping_from_ratio, damping_unit_mas
 from .gh_calibration import (AMPLITUDE_DEG, CALIBRATION_SPEED_DEG_S, MIN_AMPLITUDE_DEG, CalibrationError,
                              calibration_waypoints, check_calibration, score_fit)
 from .reachability import (MARGIN_DEG, Placement, UnreachableError, check_path as _check_path,
-                           densify, flange_pose)
+                           densify, flange_pose, ik_restarts)
 from .shoulder import (BraceTie, RANGES_DEG, UPPER_ARM_M, check_state, elbow_pose, shoulder_frame_to_asl,
                        shoulder_state)
 from .tasks import Task
@@ -583,7 +583,7 @@ class TherapyWorld:
                 return q
         rng_best = None
         for k in range(3):
-            sols = _ik_restarts(p_f, R_f, seed=self.seed + k)
+            sols = ik_restarts(p_f, R_f, seed=self.seed + k)
             if sols:
                 rng_best = sols[0][0]
                 break
@@ -1435,32 +1435,3 @@ class ShoulderCalibration:
         w.set_mode("therapy")
         w.settle(self.start_deg)
         w.set_mode(self._mode0)
-
-
-_IK_FOUND = {}         # memo of _ik_restarts: deterministic in its arguments
-
-
-def _ik_restarts(p_f, R_f, seed=0, restarts=24):
-    """Distinct IK solutions of a flange pose, best joint margin first (memoised: every new
-    world solves its start pose with it, about 0.6 s)."""
-    key = (np.asarray(p_f, dtype=float).tobytes(), np.asarray(R_f, dtype=float).tobytes(), seed, restarts)
-    if key not in _IK_FOUND:
-        if len(_IK_FOUND) > 64:
-            _IK_FOUND.clear()
-        _IK_FOUND[key] = _ik_restarts_uncached(p_f, R_f, seed, restarts)
-    return [(q.copy(), m) for q, m in _IK_FOUND[key]]
-
-
-def _ik_restarts_uncached(p_f, R_f, seed, restarts):
-    rng = np.random.default_rng(seed)
-    from .reachability import _seeds
-    found = []
-    for q0 in _seeds(rng, restarts):
-        q, err = iiwa.ik(p_f, R_f, q0, iters=300)
-        if err >= 1e-5:
-            continue
-        q, err = iiwa.ik(p_f, R_f, q, iters=600, nullspace_steps=150)
-        if err < 1e-5 and all(np.max(np.abs(q - f[0])) > np.radians(10) for f in found):
-            found.append((q, iiwa.joint_margin_deg(q)))
-    found.sort(key=lambda f: -f[1])
-    return found

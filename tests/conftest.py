@@ -3,6 +3,7 @@
 import gc
 import os
 import shutil
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -12,6 +13,12 @@ from hypothesis import HealthCheck, settings
 # These machines are shared and noisy: no per-example deadline, no "too slow" health check.
 settings.register_profile("noisy", deadline=None, suppress_health_check=[HealthCheck.too_slow])
 settings.load_profile("noisy")
+
+# The start-up IK cache (bullet_therapy.ik_cache) of this test session only: the tests neither
+# read what another run left in ~/.cache nor leave anything there; the command-line tests'
+# subprocesses inherit it.
+_CACHE = tempfile.TemporaryDirectory(prefix="bullet_therapy_test_cache_")
+os.environ["BULLET_THERAPY_CACHE"] = _CACHE.name
 
 
 # One Xvfb for the whole session, shared by every Tk test: Tk keeps its X connection for the
