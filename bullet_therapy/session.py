@@ -74,24 +74,36 @@ class SessionConfig:
 
 
 class _Log:
-    """Growable column store: amortised O(1) appends, one numpy array a quantity."""
+    """Growable row store: one sample a row of one (capacity, columns) array (a single
+    assignment at 100 Hz instead of one a quantity), amortised O(1) appends; a quantity is
+    a view of its columns."""
 
-    def __init__(self, capacity, columns):
+    def __init__(self, capacity, widths):
         self.n = 0
-        self._data = {k: np.full((capacity,) + shape, np.nan) for k, shape in columns.items()}
+        self._cols = {}
+        j = 0
+        for k, w in widths.items():
+            self._cols[k] = (j, w)
+            j += w
+        self._rows = np.full((max(int(capacity), 1), j), np.nan)
 
-    def append(self, **values):
-        if self.n == len(next(iter(self._data.values()))):
-            for k, a in self._data.items():
-                grown = np.full((2 * len(a),) + a.shape[1:], np.nan)
-                grown[: self.n] = a[: self.n]
-                self._data[k] = grown
-        for k, v in values.items():
-            self._data[k][self.n] = v
+    def append(self, row):
+        """One sample: its values in the order of ``widths``, flat."""
+        if self.n == len(self._rows):
+            grown = np.full((2 * len(self._rows), self._rows.shape[1]), np.nan)
+            grown[: self.n] = self._rows
+            self._rows = grown
+        self._rows[self.n] = row
         self.n += 1
 
+    def rows(self, start=0):
+        """The samples from ``start`` on, (n, columns), columns in the order of ``widths``."""
+        return self._rows[start:self.n]
+
     def __getitem__(self, key):
-        return self._data[key][: self.n]
+        j, w = self._cols[key]
+        a = self._rows[: self.n, j:j + w]
+        return a[:, 0] if w == 1 else a
 
 
 class TrialLoop:
@@ -125,9 +137,10 @@ class TrialLoop:
         self.events = []
         self.k = 0                     # samples logged so far
         self.started_at = None
-        self._log = _Log(self.n_total, {k: (() if n == 1 else (n,)) for k, n in SAMPLE_COLUMNS.items()})
+        self._log = _Log(self.n_total, SAMPLE_COLUMNS)
         self.last = {}
         self._last_input = 0.0
+        self._told_next = None
         self._substeps = PHYSICS_DT * np.arange(1, self.n_sub + 1)
         # The reference and its rate on the 1 ms grid over the path (after it, the loop asks
         # the task): the 100 Hz loop then slices instead of evaluating the profile.
@@ -136,6 +149,8 @@ class TrialLoop:
         self._table = task.reference(PHYSICS_DT * np.arange(int(table_s / PHYSICS_DT) + 2))
         self._rom_lo = np.array([lo for lo, _ in task.rom_deg])
         self._rom_hi = np.array([hi for _, hi in task.rom_deg])
+        np.clip(self._table[0], self._rom_lo, self._rom_hi, out=self._table[0])
+        self._substeps_last = float(self._substeps[-1])
         self.stopped = False
         self.paused = False
         self.ended = None               # why the trial ended early without a protective stop
@@ -224,25 +239,30 @@ class TrialLoop:
         """Run up to ``n_samples`` samples (each ``t_s`` of physics); returns samples run."""
         ran = 0
         task, world = self.task, self.world
+        n_sub, table = self.n_sub, self._table
+        step = world.step
         while ran < n_samples and not self.done and not self.paused:
             rate = self.rate
-            clocks = np.maximum(self.task_clock + rate * self._substeps, 0.0)
-            i = int(round(self.task_clock / PHYSICS_DT))
-            if rate == 1.0 and abs(self.task_clock - i * PHYSICS_DT) < 1e-9 and i + self.n_sub < len(self._table[0]):
-                # On the 1 ms grid at full speed: the reference precomputed for the path.
-                refs = self._table[0][i + 1:i + 1 + self.n_sub].copy()
-                rates = self._table[1][i + 1:i + 1 + self.n_sub]
+            clock = self.task_clock
+            i = int(round(clock / PHYSICS_DT))
+            if rate == 1.0 and abs(clock - i * PHYSICS_DT) < 1e-9 and i + n_sub < len(table[0]):
+                # On the 1 ms grid at full speed: the reference precomputed (and clamped) for the path.
+                refs = table[0][i + 1:i + 1 + n_sub]
+                rates = table[1][i + 1:i + 1 + n_sub]
+                end = max(clock + self._substeps_last, 0.0)
             else:
+                clocks = np.maximum(clock + rate * self._substeps, 0.0)
                 refs, rates = task.reference(clocks)
                 if rate != 1.0:
                     rates = rates * rate
-            # The path was checked against the limits when the task was loaded; clamping
-            # here makes "never past the limits" hold on every cycle, whatever moved the task clock.
-            np.clip(refs, self._rom_lo, self._rom_hi, out=refs)
-            for j in range(self.n_sub):
-                world.step(refs[j], rates[j])
-            self.task_clock = float(clocks[-1])
-            self._sample(refs[-1])
+                # The path was checked against the limits when the task was loaded; clamping
+                # makes "never past the limits" hold on every cycle, whatever moved the task clock.
+                np.clip(refs, self._rom_lo, self._rom_hi, out=refs)
+                end = float(clocks[-1])
+            for a, v in zip(refs.tolist(), rates.tolist()):
+                step(a, v)
+            self.task_clock = end
+            self._sample(refs[-1].copy())
             ran += 1
         return ran
 
@@ -276,8 +296,11 @@ class TrialLoop:
         onsets = self.beeps.step(t, i_beep) if self._beeping else []
         # The next onset is known as soon as a beep has ended: telling the sink then lets a
         # backend with latency start the beep ahead of time.
-        if self.audio is not None and (onsets or self.beeps.next_onset is not None):
-            self.audio.schedule(onsets, self.beeps.next_onset)
+        # (A sink ignores an onset it was told already: it is told each once.)
+        nxt = self.beeps.next_onset
+        if self.audio is not None and (onsets or (nxt is not None and nxt != self._told_next)):
+            self.audio.schedule(onsets, nxt)
+            self._told_next = nxt
         self.source.observe(t, i_ref, onsets)
         felt = self.source.feel(t, alpha_true, i_ref if fam is not None else math.nan)
         i = self.source.read(t)
@@ -287,9 +310,12 @@ class TrialLoop:
         if i == i:   # not NaN: a faulted input draws nothing
             self.map.update(alpha_hat, i)
             self._last_input = i
-        self._log.append(t=t, alpha_hat_deg=alpha_hat, alpha_true_deg=alpha_true,
-                         alpha_ref_deg=alpha_ref, intensity=i, reference_intensity=i_ref,
-                         felt_intensity=felt)
+        row = [t]                       # in the order of SAMPLE_COLUMNS
+        row += alpha_hat.tolist()
+        row += alpha_true.tolist()
+        row += alpha_ref.tolist()
+        row += (i, i_ref, felt)
+        self._log.append(row)
         self.last = {"t": t, "alpha_hat": alpha_hat, "alpha_true": alpha_true,
                      "alpha_ref": alpha_ref, "intensity": i, "reference_intensity": i_ref}
         self.k += 1
@@ -332,7 +358,7 @@ class TrialLoop:
         columns of SAMPLE_COLUMNS), onsets, events, new counts)``; what a recorder appends."""
         n0, o0, e0 = done
         log = self._log
-        rows = np.column_stack([log[k][n0:].reshape(log.n - n0, n) for k, n in SAMPLE_COLUMNS.items()])
+        rows = log.rows(n0).copy()
         return rows, self.beeps.onsets[o0:], self.events[e0:], [log.n, len(self.beeps.onsets), len(self.events)]
 
     def status(self):

@@ -79,6 +79,11 @@ def check_state(alpha_deg, ranges_deg=RANGES_DEG, what="shoulder state"):
     limits narrower than the anatomical ones.
     """
     alpha = np.asarray(alpha_deg, dtype=float)
+    if alpha.shape == (3,):
+        # one state, the controller's every 40 ms: plain floats, the full check only to name a fault
+        (a, b, c), ((a0, a1), (b0, b1), (c0, c1)) = alpha.tolist(), ranges_deg
+        if a0 - 1e-9 <= a <= a1 + 1e-9 and b0 - 1e-9 <= b <= b1 + 1e-9 and c0 - 1e-9 <= c <= c1 + 1e-9:
+            return alpha
     if alpha.shape[-1:] != (3,) or alpha.ndim > 2:
         raise ValueError(f"{what}: expected [AR, PE, SE] of shape (3,) or (N, 3), got {alpha.shape}")
     for j, (name, (lo, hi)) in enumerate(zip(COORDINATES, ranges_deg)):
@@ -181,8 +186,7 @@ def shoulder_state(position, rotation, side="left", previous=None):
 def _state_of_one_pose(p, R, side, previous):
     """`shoulder_state` for one pose in plain Python floats: the estimator runs it at 100 Hz
     inside the physics loop, where numpy's per-call overhead would cost ten times the work."""
-    vals = p + R[0] + R[1] + R[2]
-    if not all(math.isfinite(v) for v in vals):
+    if not all(map(math.isfinite, p + R[0] + R[1] + R[2])):
         raise ValueError("shoulder_state: position or rotation is not finite")
     x, y, z = p
     if side == "left":

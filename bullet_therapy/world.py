@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import ctypes
 import math
+from operator import ge as _ge, gt as _gt, sub as _sub, truediv as _truediv
 import os
 import tempfile
 from time import perf_counter as _perf
@@ -44,8 +45,8 @@ from .gh_calibration import (AMPLITUDE_DEG, CALIBRATION_SPEED_DEG_S, MIN_AMPLITU
                              calibration_waypoints, check_calibration, score_fit)
 from .reachability import (MARGIN_DEG, Placement, UnreachableError, check_path as _check_path,
                            densify, flange_pose, ik_restarts)
-from .shoulder import (BraceTie, RANGES_DEG, UPPER_ARM_M, check_state, elbow_pose, shoulder_frame_to_asl,
-                       shoulder_state)
+from .shoulder import (BraceTie, RANGES_DEG, UPPER_ARM_M, _state_of_one_pose, check_state, elbow_pose,
+                       shoulder_frame_to_asl)
 from .tasks import Task
 
 
@@ -398,6 +399,27 @@ def _rotvec(R):
 
 # ----------------------------------------------------------------------------------------
 
+#: Steps whose torques are kept for the torque-rate statistics before they are summed.
+_TAU_BLOCK = 400
+_JOINT_LIMITS = tuple(iiwa.JOINT_LIMITS.tolist())
+_VELOCITY_LIMITS = tuple(iiwa.VELOCITY_LIMITS.tolist())
+_TORQUE_LIMITS = tuple(iiwa.TORQUE_LIMITS_NM.tolist())
+
+
+_EYE7 = np.eye(7)
+_DAMP6 = 1e-8 * np.eye(6)
+try:
+    # np.linalg.solve's own LAPACK kernel without its ~20 us of Python checks (the controller
+    # calls it every 40 ms on a well-conditioned 6x6): the same numbers
+    from numpy.linalg import _umath_linalg
+
+    def _solve(a, b):
+        return _umath_linalg.solve(a, b, signature="dd->d")
+    _solve(np.eye(2), np.eye(2))
+except (ImportError, AttributeError, TypeError):  # pragma: no cover - another numpy
+    _solve = np.linalg.solve
+
+
 class TherapyWorld:
     """The robot, the person and the brace in one PyBullet world, stepped at 1 kHz.
 
@@ -540,6 +562,10 @@ class TherapyWorld:
         self._h_axes = [np.array(p.getJointInfo(self.body, j, physicsClientId=c)[13]) for j in self._hj]
         self._hkp_l, self._hkd_l = self._hkp.tolist(), self._hkd.tolist()
         self._vel_check = float(self.params.velocity_limit_fraction * iiwa.VELOCITY_LIMITS.min())
+        self._slow_period = int(self.params.slow_period)
+        self._human_period = int(self.params.human_period)
+        self._human_phase = self._human_period // 2
+        self._lim = iiwa.TORQUE_LIMITS_NM
         self._neg_lim = -iiwa.TORQUE_LIMITS_NM
         self._D_unit = damping_unit_mass(self._K)
         self._fl_com = list(iiwa.LINK_INERTIA[8][1])
@@ -563,7 +589,7 @@ class TherapyWorld:
         # put everything at the start pose and tie the brace
         alpha0 = check_state(start_deg, what="start state")
         self._move_thorax(alpha0)
-        q0 = self._solve(alpha0)
+        q0 = self._solve(alpha0, nominal_first=True)
         self._reset_pose(alpha0, q0)
         self._tie_brace()
         with _Silenced():  # the solver's messages come with the first step
@@ -572,10 +598,18 @@ class TherapyWorld:
         self._init_state(alpha0, q0)
 
     # ------------------------------------------------------------------ building blocks
-    def _solve(self, alpha, q_seed=None):
-        """IK of the flange pose that puts the *true* arm at alpha."""
+    def _solve(self, alpha, q_seed=None, nominal_first=False):
+        """IK of the flange pose that puts the *true* arm at alpha.
+
+        ``nominal_first``: seed it with the best restart of the pose the robot assumes (the
+        nominal geometry), the very question `check_path` asks first of a path that starts
+        at ``alpha``, so that a process solves its start pose once (the world's first
+        posture only ties the brace: `settle` re-solves it from the checked path)."""
         if q_seed is None and self._q_path_start is not None:
             q_seed = self._q_path_start
+        if q_seed is None and nominal_first:
+            found = ik_restarts(*self.reference_flange_pose(alpha), seed=self.seed)
+            q_seed = found[0][0] if found else None
         p_f, R_f = self._true_flange_pose(alpha)
         if q_seed is not None:
             q, err = iiwa.ik(p_f, R_f, q_seed, iters=300)
@@ -617,12 +651,12 @@ class TherapyWorld:
         self._arm_coms = np.array([c_ for _, c_ in self._arm_model])
 
     def _read_encoders(self):
-        """The joint angles (rad) as the robot reads them for estimation and calibration:
-        the simulator's, plus ``encoder_noise_deg`` of Gaussian noise."""
-        q, _ = self._robot_state()
+        """The joint angles (rad, 7 values) as the robot reads them for estimation and
+        calibration: the simulator's, plus ``encoder_noise_deg`` of Gaussian noise."""
+        q = [s_[0] for s_ in p.getJointStates(self.robot, self._rj, physicsClientId=self.cid)]
         if self._noise_rad:
-            q = q + self._rng.normal(0.0, self._noise_rad, 7)
-        return q
+            return np.array(q) + self._rng.normal(0.0, self._noise_rad, 7)
+        return q        # a list: the numpy FK reads it as floats, and the estimator runs at 100 Hz
 
     def _reset_pose(self, alpha, q):
         c = self.cid
@@ -669,6 +703,8 @@ class TherapyWorld:
     def _stats_reset(self):
         self._n = 0
         self._tau_rate_sq = np.zeros(7)
+        self._taus = []                    # the torques (lists) since the last flush
+        self._tau_prev = self._tau.tolist()
         self._min_margin = np.inf
         self._max_vel_ratio = 0.0
         self._n_saturated = 0
@@ -726,8 +762,7 @@ class TherapyWorld:
         equal :mod:`bullet_therapy.iiwa` to 1e-14 and cost a fifth of the numpy Jacobian);
         the estimator uses the numpy FK."""
         c = self.cid
-        st = p.getJointStates(self.robot, self._rj, physicsClientId=c)
-        ql = [s_[0] for s_ in st]
+        ql = [s_[0] for s_ in p.getJointStates(self.robot, self._rj, physicsClientId=c)]
         z7 = [0.0] * 7
         jl, ja = p.calculateJacobian(self.robot, iiwa.FLANGE_LINK, self._fl_com, ql, z7, z7, physicsClientId=c)
         J = np.array(jl + ja)
@@ -737,7 +772,7 @@ class TherapyWorld:
         self._J = J
         JT = J.T
         # N = I - J^T J^{+T} with J^+ = J^T (J J^T)^-1 (full row rank; slightly damped)
-        N = np.eye(7) - JT @ np.linalg.solve(J @ JT + 1e-8 * np.eye(6), J)
+        N = _EYE7 - JT @ _solve(J @ JT + _DAMP6, J)
         self._N = N
         compliant = self._mode == "compliant"
         if compliant:
@@ -759,20 +794,25 @@ class TherapyWorld:
             self._tau_ff = self._arm_load_torques(J, p_f, R_f)
         else:
             self._tau_ff = np.zeros(7)
-        # z = [x (3); rotation error (3); v (3); w (3); q (7); qd (7); t - t_r]
-        G = np.empty((7, 27))
-        G[:, 0:3] = -JT[:, :3] * Kd[:3]
-        G[:, 3:6] = JT[:, 3:] * Kd[3:]
-        G[:, 6:12] = -JT @ Dm
-        G[:, 12:19] = -PN * N
         # compliant (paper Sec. III-C): every impedance parameter 0, the null-space damping too
         DN = 0.0 if compliant else self._DN
-        G[:, 19:26] = -DN * N
-        self._G = G
         self._JTK = JT * Kd
         self._JTD = JT @ Dm
         self._c_base = (PN * (N @ self._q_r) if PN else 0.0) + self._g + self._tau_ff
-        self._fold_reference()
+        if not self._taylor:
+            # z = [x (3); rotation error (3); v (3); w (3); q (7); qd (7); t - t_r]
+            G = np.empty((7, 27))
+            G[:, 0:3] = -JT[:, :3] * Kd[:3]
+            G[:, 3:6] = JT[:, 3:] * Kd[3:]
+            G[:, 6:12] = -JT @ Dm
+            G[:, 12:19] = -PN * N
+            G[:, 19:26] = -DN * N
+            self._G = G
+            self._fold_reference()
+        if not self._taylor:
+            if full:
+                self._human_update()
+            return
         # The first-order (Taylor) form of the same law about the encoder values q0 of this
         # update: x(q) = x0 + J (q - q0), rotation error e_R(q) = e_R0 - J_w (q - q0),
         # xdot = J qd, so tau = G_t [q; qd; t - t0] + c_t. Between updates (40 ms, < 0.2 deg
@@ -1033,13 +1073,13 @@ class TherapyWorld:
         self._v_r = np.zeros(3)
         self._w_r = np.zeros(3)
         self._ref_lists()
-        if hasattr(self, "_Gt"):
+        if hasattr(self, "_JTK"):
             self._slow_update()
 
     def _ref_lists(self):
         self._qr_quat = _quat_from_matrix(self._R_r.tolist())
         self._t_r = self._t
-        if hasattr(self, "_G"):
+        if hasattr(self, "_G") and not self._taylor:
             self._fold_reference()
 
     def _fold_reference(self):
@@ -1061,14 +1101,14 @@ class TherapyWorld:
         pose moves on with its exact twist.
         """
         c = self.cid
-        P = self.params
         k = self._k
         prof = self._prof
         if prof is not None:
             t0 = _perf()
         # --- slow terms: every slow_period steps the reference mapping, the null-space
         # reference and the slowly varying terms; the person's torques in between
-        if k % P.slow_period == 0:
+        if k % self._slow_period == 0:
+            P = self.params
             if self._mode == "therapy":
                 self._set_reference(alpha_ref_deg, alpha_ref_vel_deg_s)
             elif self._mode == "compliant":
@@ -1080,21 +1120,17 @@ class TherapyWorld:
                 else:
                     self._update_q_r()
             self._slow_update()
-        elif k % P.human_period == P.human_period // 2:
+        elif k % self._human_period == self._human_phase:
             self._human_update()
-        taylor = self._taylor
         if prof is not None:
             t1 = _perf()
             prof[0] += t1 - t0
         # --- robot: read encoders (and the flange state), impedance law, send torques
-        st = p.getJointStates(self.robot, self._rj, physicsClientId=c)
-        qd_l = [s_[1] for s_ in st]
+        q_l, qd_l, _, _ = zip(*p.getJointStates(self.robot, self._rj, physicsClientId=c))
         self._qd_last = qd_l
-        if taylor:
-            zf = [s_[0] for s_ in st]
-            zf += qd_l
-            zf.append(self._t - self._t0)
-            tau = self._Gt @ np.array(zf)
+        if self._taylor:
+            # ndarray.dot: the same BLAS call as @, with less dispatch
+            tau = self._Gt.dot(np.array(q_l + qd_l + (self._t - self._t0,)))
             tau += self._ct
         else:
             ls = p.getLinkState(self.robot, 7, 1, 1, physicsClientId=c)
@@ -1113,21 +1149,27 @@ class TherapyWorld:
             zf = [x, y, z, f * ex, f * ey, f * ez]
             zf += ls[6]
             zf += ls[7]
-            zf += [s_[0] for s_ in st]
+            zf += q_l
             zf += qd_l
             zf.append(self._t - self._t_r)
             tau = self._G @ np.array(zf)
             tau += self._c
-        if max(map(abs, qd_l)) > self._vel_check:
+        vc = self._vel_check
+        if max(qd_l) > vc or min(qd_l) < -vc:
+            P = self.params
             tau += velocity_limit_torque(np.array(qd_l), P.velocity_limit_gain, P.velocity_limit_fraction)
-        lim = iiwa.TORQUE_LIMITS_NM
-        np.minimum(tau, lim, out=tau)
-        np.maximum(tau, self._neg_lim, out=tau)
-        d = tau - self._tau
-        self._tau_rate_sq += d * d
+        tl = tau.tolist()
+        if any(map(_gt, map(abs, tl), _TORQUE_LIMITS)):      # saturated: clip (NaN stays NaN)
+            np.minimum(tau, self._lim, out=tau)
+            np.maximum(tau, self._neg_lim, out=tau)
+            tl = tau.tolist()
+        # the torque-rate statistics are summed once a block (see _flush_torque_rate)
+        taus = self._taus
+        taus.append(tl)
+        if len(taus) == _TAU_BLOCK:
+            self._flush_torque_rate()
         self._tau = tau
-        p.setJointMotorControlArray(self.robot, self._rj, p.TORQUE_CONTROL, forces=tau.tolist(),
-                                    physicsClientId=c)
+        p.setJointMotorControlArray(self.robot, self._rj, p.TORQUE_CONTROL, forces=tl, physicsClientId=c)
         # --- the person (torques of the last human update; damping is PyBullet's)
         p.setJointMotorControlArray(self.body, self._hj, p.TORQUE_CONTROL, forces=self._tau_h,
                                     physicsClientId=c)
@@ -1143,17 +1185,28 @@ class TherapyWorld:
         if prof is not None:
             prof[2] += _perf() - t2
             prof[3] += 1
-        # --- bookkeeping
-        self._k = k + 1
+        # --- bookkeeping (plain floats: the same values numpy gives, at a tenth of the cost)
+        self._k = k = k + 1
         self._t += DT
         self._n += 1
-        if self._k % 10 == 0:
-            qv = np.array([s_[0] for s_ in st])
-            m = float(np.min(iiwa.JOINT_LIMITS - np.abs(qv)))
+        if k % 10 == 0:
+            m = min(map(_sub, _JOINT_LIMITS, map(abs, q_l)))
             self._min_margin = min(self._min_margin, math.degrees(m))
-            self._max_vel_ratio = max(self._max_vel_ratio, float(np.max(np.abs(qd_l) / iiwa.VELOCITY_LIMITS)))
-            if np.any(np.abs(tau) >= lim):
+            self._max_vel_ratio = max(self._max_vel_ratio, max(map(_truediv, map(abs, qd_l), _VELOCITY_LIMITS)))
+            if any(map(_ge, map(abs, tl), _TORQUE_LIMITS)):
                 self._n_saturated += 1
+
+    def _flush_torque_rate(self):
+        """Add the block of torques since the last flush to the torque-rate sum: the same
+        sequence of additions as adding each step's squared change as it comes."""
+        taus = self._taus
+        if taus:
+            rows = np.array([self._tau_prev] + taus)
+            d = rows[1:] - rows[:-1]
+            d *= d
+            self._tau_rate_sq = np.add.reduce(np.vstack([self._tau_rate_sq[None], d]), axis=0)
+            self._tau_prev = taus[-1]
+            self._taus = []
 
     def joint_positions(self):
         """Robot joint encoder values (rad), without the encoder noise (the simulator's)."""
@@ -1170,7 +1223,9 @@ class TherapyWorld:
         p_e = p_f + R_f @ self._off if self._has_off else p_f
         R_e = R_f @ self._E
         RT = self._R_pl_T
-        a = shoulder_state(RT @ (p_e - self._gh), RT @ R_e, self.side, previous=self._alpha_prev)
+        # shoulder_state's one-pose path without its argument checks (these are ours)
+        a = _state_of_one_pose((RT @ (p_e - self._gh)).tolist(), (RT @ R_e).tolist(), self.side,
+                               self._alpha_prev)
         self._alpha_prev = a
         return a
 
@@ -1181,11 +1236,11 @@ class TherapyWorld:
         # The flange's linear velocity is J_v qd with the Jacobian of the last slow update
         # (at most 40 ms old): the speed limit needs no extra simulator query.
         qd = self._qd_last
-        v = self._J[:3] @ qd
-        speed = math.sqrt(float(v @ v))
+        v = self._J[:3].dot(qd)
+        speed = math.sqrt(float(v.dot(v)))
         f = p.getConstraintState(self.constraint, physicsClientId=self.cid)
         force = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
-        finite = math.isfinite(speed) and math.isfinite(force) and bool(np.all(np.isfinite(self._tau)))
+        finite = math.isfinite(speed) and math.isfinite(force) and all(map(math.isfinite, self._tau.tolist()))
         return speed, force, finite
 
     def push(self, force_n=None):
@@ -1211,6 +1266,10 @@ class TherapyWorld:
         ang = math.degrees(np.linalg.norm(iiwa.rotvec_from_matrix(R_e @ R_h.T)))
         return float(np.linalg.norm(p_e - p_h) * 1000.0), ang
 
+    def _flushed_torque_rate(self):
+        self._flush_torque_rate()
+        return self._tau_rate_sq
+
     def status(self):
         """A snapshot: mode, gains, last torques, reference, estimate, truth, errors and the
         statistics since the last settle (torque-rate RMS, joint margin, velocity use)."""
@@ -1230,7 +1289,7 @@ class TherapyWorld:
             "alpha_true_deg": true,
             "tracking_error_deg": self._alpha_ref - true,
             "estimation_error_deg": est - true,
-            "tau_rate_rms_nm_s": np.sqrt(self._tau_rate_sq / n) / DT,
+            "tau_rate_rms_nm_s": np.sqrt(self._flushed_torque_rate() / n) / DT,
             "min_joint_margin_deg": self._min_margin,
             "max_velocity_fraction": self._max_vel_ratio,
             "saturated_samples": self._n_saturated,  # 10 ms samples with a torque at its limit

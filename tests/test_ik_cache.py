@@ -103,24 +103,38 @@ def test_a_changed_robot_model_or_ik_misses(cache, monkeypatch):
     assert counts("check_path") == (before[0], before[1] + 1)
 
 
-def test_the_start_pose_restarts_miss_on_a_gh_offset_and_a_fitted_centre(cache):
+def test_the_start_pose_is_solved_once_and_follows_the_true_arm(cache):
+    """A world solves its start pose's restarts for the pose the robot assumes (the question
+    check_path asks first, so a process asks it once) and reaches the true arm, wherever a GH
+    offset or a brace mounting error puts it, by a seeded IK from there: never cached, so a
+    true geometry can never read another's answer. A changed nominal placement misses."""
     from bullet_therapy.world import HumanArm, TherapyWorld
 
-    with TherapyWorld(side="left"):
-        pass
+    def start_q(**kw):
+        with TherapyWorld(side="left", **kw) as w:
+            return w.joint_positions(), w.brace_error()
+
+    q_nominal, _ = start_q()
     assert counts("ik_restarts") == (0, 1)
-    with TherapyWorld(side="left"):
-        pass
+    ask(path_deg=[[0.0, 0.0, 90.0], [0.0, 2.0, 90.0]])      # a path from the same start pose
     assert counts("ik_restarts") == (1, 1)
-    with TherapyWorld(side="left", human=HumanArm.with_elbow_distance(gh_offset_m=(0.01, 0.0, 0.0))):
-        pass
-    assert counts("ik_restarts") == (1, 2)
-    with TherapyWorld(side="left", true_tie=BraceTie(mount_deg=3.0)):
-        pass
-    assert counts("ik_restarts") == (1, 3)
+    for kw in ({"human": HumanArm.with_elbow_distance(gh_offset_m=(0.02, 0.0, 0.0))},
+               {"true_tie": BraceTie(mount_deg=3.0)}):
+        q, (err_mm, err_deg) = start_q(**kw)
+        assert np.max(np.abs(q - q_nominal)) > 1e-3          # the robot went where the true arm is
+        assert err_mm < 0.5 and err_deg < 0.05, kw            # and the brace is tied without strain
+    assert counts("ik_restarts") == (3, 1)
+    start_q(placement=Placement.default("left").shifted(dy=0.01))
+    assert counts("ik_restarts") == (3, 2)
+
+
+def test_a_fitted_centre_checks_the_path_anew(cache):
+    from bullet_therapy.world import TherapyWorld
+
     with TherapyWorld(side="left") as w:
-        w.set_gh_center(w.gh_center_m + [0.0, 0.0, 0.01])    # a fitted centre: the path is checked anew
+        w.check_path(PATH)
         before = counts("check_path")
+        w.set_gh_center(w.gh_center_m + [0.0, 0.0, 0.01])    # a fitted centre: the path is checked anew
         w.check_path(PATH)
         w.set_gh_center(w.gh_center_m + [0.0, 0.0, 0.01])
         w.check_path(PATH)

@@ -174,14 +174,18 @@ def test_the_functionality_test_with_a_patient_draws_a_map_and_fig4(tmp_path):
     assert (tmp_path / "rep" / "fig4" / f"{s.path.stem}.png").stat().st_size > 10_000
 
 
-def test_compliant_mode_has_every_impedance_parameter_zero():
-    from bullet_therapy.world import TherapyWorld
+@pytest.mark.parametrize("pose", ["taylor", "exact"])
+def test_compliant_mode_has_every_impedance_parameter_zero(pose):
+    from bullet_therapy.world import ControllerParams, TherapyWorld
 
-    w = TherapyWorld()
+    w = TherapyWorld(controller=ControllerParams(pose=pose))
     try:
         w.set_mode("compliant")
         w.step(w.ground_truth(), (0.0, 0.0, 0.0))
-        assert np.all(w._G[:, 0:19] == 0) and np.all(w._G[:, 19:26] == 0)   # K, D, P_N and D_N
+        if pose == "exact":
+            assert np.all(w._G[:, 0:19] == 0) and np.all(w._G[:, 19:26] == 0)   # K, D, P_N and D_N
+        else:   # the first-order form: the gains on q, qd and the reference's drift
+            assert np.all(w._Gt == 0)
     finally:
         w.close()
 
