@@ -6,7 +6,9 @@ The *bare process* is the least any program can do for the same physics: import 
 load the same robot, the same person and the same brace constraint with the same solver
 settings, put them at the trial's start pose, and step the same number of 1 ms steps with the
 same calls a step needs (read the robot's joints, send the robot's and the person's torques,
-step). It computes no control law: it sends the start pose's gravity torques each step.
+step). It computes no control law: it sends the start pose's gravity torques each step
+(so its robot sinks to its joint limits; its physics costs about what the trial's does:
+PyBullet's step is about 20 us in both, measured in-process with ``TherapyWorld(profile=True)``).
 
 Measured side by side, alternating, ``--repeats`` times each (medians, with min-max):
 
@@ -18,6 +20,8 @@ Measured side by side, alternating, ``--repeats`` times each (medians, with min-
   is on both sides);
 - **steady state**: the wall time of those N steps divided by N (the trial's includes its
   100 Hz session loop, map, participant and log);
+- with the project's modules byte-compiled, as after a first run on a user's machine
+  (``PYTHONDONTWRITEBYTECODE`` is dropped for the runs: every start would compile them);
 - the trial with its deterministic start-up cache cold (``BULLET_THERAPY_CACHE`` pointed at
   an empty folder each run) and warm (a folder the first run filled).
 
@@ -192,7 +196,9 @@ def main(argv=None):
         tmp = Path(tmp)
         setup, n, _ = _setup(a.task, tmp)
         warm_cache = tmp / "cache_warm"
-        base_env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
+        # PYTHONDONTWRITEBYTECODE (set on some CI machines) would make every trial compile the
+        # project's modules again: measured as on a user's machine, where the first run writes them.
+        base_env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "PYTHONDONTWRITEBYTECODE")}
         env_warm = dict(base_env, BULLET_THERAPY_CACHE=str(warm_cache))
 
         def trial_cmd(out, marks=None):

@@ -62,6 +62,7 @@ import math
 import re
 import sys
 import time
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -115,13 +116,14 @@ _TASK_ORDER = ("A", "B", "C")
 
 # --------------------------------------------------------------------------- the core
 
-def compensate(session, delay_s, source="response_delay", gain=1.0):
+def compensate(session, delay_s, source="response_delay", gain=1.0, memo=None):
     """A full session (``arrays, metadata``) of ``session`` with its delay (and, with ``gain``,
     its gain) removed.
 
     The logged samples are kept as they are; ``delay_compensation_s`` and
     ``gain_compensation`` are set, and the map and every score are rebuilt from the intensity
-    at ``t + delay``, divided by ``gain`` (`drawn_intensity`).
+    at ``t + delay``, divided by ``gain`` (`drawn_intensity`). ``memo``: a `MapMemo` shared
+    by one analysis, so that a map already drawn from the same samples is not drawn again.
     """
     arrays = {k: np.array(v, copy=True) for k, v in session.arrays.items()}
     metadata = json.loads(json.dumps(session.metadata))
@@ -130,7 +132,7 @@ def compensate(session, delay_s, source="response_delay", gain=1.0):
     metadata["compensation"] = {"source": source, "of": str(session.path),
                                 "delay_s": float(delay_s), "gain": float(gain)}
     drawn = drawn_intensity(arrays, metadata)
-    arrays["map"] = rebuild_map(arrays, metadata, drawn)
+    arrays["map"] = (memo or _NO_MEMO)(rebuild_map, arrays, metadata, drawn)
     threshold = float(metadata.get("support_threshold", 0.01))
     arrays["intensity_score"] = np.float64(intensity_score(arrays["reference_intensity"], drawn))
     arrays["map_score"] = np.float64(map_score(arrays["map"], arrays["reference_map"], threshold))
@@ -144,6 +146,74 @@ def is_derived(metadata):
     copy), not a trial."""
     return (float(metadata.get("delay_compensation_s", 0.0) or 0.0) != 0.0
             or gain_compensation(metadata) != 1.0 or metadata.get("recovery_correction") is not None)
+
+
+class MapMemo:
+    """Results of the map-drawing functions (`rebuild_map`, `metrics.baselines`,
+    `metrics.recovery_region`) within one `analyze` run, keyed by the content of their
+    arguments, so that each distinct map is drawn once: trials along the same path (every
+    simulated trial of a task) share their perfect participant's map, and a gain of exactly 1
+    makes the gain-corrected copy the delay-compensated one again.
+
+    Results without arrays (a trial's floor and ceiling scores) are kept for the whole run;
+    maps only for the last ``keep`` calls (what repeats within a trial), because a study's
+    worth of maps would double the memory the sessions already take. Shared results are
+    made read-only."""
+
+    def __init__(self, enabled=True, keep=4):
+        self.enabled = enabled
+        self.keep = keep
+        self._numbers = {}
+        self._maps = OrderedDict()
+
+    def __call__(self, fn, *args):
+        if not self.enabled:
+            return fn(*args)
+        if fn is rebuild_map:
+            # only these parts of a session reach the map (compensation.rebuild_map)
+            arrays, metadata, intensity = args
+            parts = (arrays["alpha_hat_deg"], arrays["ar_deg"], metadata.get("resolution_deg"),
+                     metadata.get("widths_deg"), intensity)
+        else:
+            parts = args
+        key = (fn.__module__, fn.__qualname__, _content_digest(parts))
+        if key in self._numbers:
+            return self._numbers[key]
+        if key in self._maps:
+            self._maps.move_to_end(key)
+            return self._maps[key]
+        result = _read_only(fn(*args))
+        if _arrays_in(result):
+            self._maps[key] = result
+            while len(self._maps) > self.keep:
+                self._maps.popitem(last=False)
+        else:
+            self._numbers[key] = result
+        return result
+
+
+_NO_MEMO = MapMemo(enabled=False)
+
+
+def _content_digest(parts):
+    h = hashlib.sha256()
+    for x in parts:
+        if isinstance(x, np.ndarray):
+            h.update(f"a{x.dtype.str}{x.shape}\0".encode("utf-8"))
+            h.update(np.ascontiguousarray(x).tobytes())
+        else:
+            h.update(f"{type(x).__name__}:{x!r}\0".encode("utf-8"))
+    return h.hexdigest()
+
+
+def _arrays_in(result):
+    return [x for x in (result if isinstance(result, tuple) else (result,)) if isinstance(x, np.ndarray)]
+
+
+def _read_only(result):
+    for x in _arrays_in(result):
+        x.setflags(write=False)
+    return result
 
 
 def stored_layer_score(session):
@@ -383,24 +453,67 @@ def _md_table(columns, rows, digits=3):
     return "\n".join(lines) + "\n"
 
 
+#: PNG resolution of every figure; a PDF keeps the figure's own dpi for its images.
+PNG_DPI = 150
+
+
 def _save_figure(fig, out, stem):
+    """``<stem>.png`` and ``<stem>.pdf`` of ``fig``, cropped to its tight bounding box.
+
+    ``savefig(bbox_inches="tight")`` on a figure with a layout engine draws it twice per
+    file (a dry run for the layout and the box, then the real one), and saving figures was
+    most of `analyze`'s fixed cost (issue 16). Here the layout and the box are computed
+    once, at the PNG's dpi, as the PNG's own dry run did (so the PNG is byte for byte what it
+    was), and each file is drawn once with them; the PDF's layout moves by less than a point
+    (it was laid out with 72 dpi text metrics), which does not show."""
+    import matplotlib as mpl
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    dpi0 = fig.dpi
+    engine = fig.get_layout_engine()
+    canvas = fig.canvas
     paths = []
-    for ext in ("png", "pdf"):
-        p = Path(out) / f"{stem}.{ext}"
-        buf = io.BytesIO()
-        fig.savefig(buf, format=ext, dpi=150 if ext == "png" else None, bbox_inches="tight")
-        _atomic_bytes(p, buf.getvalue())
-        paths.append(p)
+    try:
+        fig.dpi = PNG_DPI
+        renderer = FigureCanvasAgg(fig).get_renderer()
+        if engine is not None:
+            engine.execute(fig)
+        bbox = fig.get_tightbbox(renderer).padded(mpl.rcParams["savefig.pad_inches"])
+        fig.set_layout_engine(None)
+        for ext, dpi in (("png", PNG_DPI), ("pdf", dpi0)):
+            p = Path(out) / f"{stem}.{ext}"
+            buf = io.BytesIO()
+            fig.savefig(buf, format=ext, dpi=dpi, bbox_inches=bbox)
+            _atomic_bytes(p, buf.getvalue())
+            paths.append(p)
+    finally:
+        fig.dpi = dpi0
+        fig.set_canvas(canvas)
+        if engine is not None:
+            fig.set_layout_engine(engine)
     return paths
 
 
 def _pyplot():
+    """pyplot on the Agg backend, for `compare` and the bench scripts (`analyze` draws on
+    `_figure` s, outside pyplot)."""
     import matplotlib
 
     matplotlib.use("Agg", force=True)
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def _figure(**kwargs):
+    """A figure outside pyplot (no global figure registry to close it from), drawn by Agg:
+    `analyze` never needs a display."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(**kwargs)
+    FigureCanvasAgg(fig)
+    return fig
 
 
 def _extent(pe, se):
@@ -453,10 +566,9 @@ def _view_limits(maps, pe, se, paths, pad=12.0):
 
 def write_fig6(groups, out):
     """Fig. 6: per task, the average drawn map (max over AR) above the reference map."""
-    plt = _pyplot()
     labels = sorted(groups, key=_row_key)
-    fig, axes = plt.subplots(2, len(labels), figsize=(4.2 * len(labels), 7.4), squeeze=False,
-                             constrained_layout=True)
+    fig = _figure(figsize=(4.2 * len(labels), 7.4), constrained_layout=True)
+    axes = fig.subplots(2, len(labels), squeeze=False)
     im = None
     for j, label in enumerate(labels):
         sessions = groups[label]
@@ -482,16 +594,14 @@ def write_fig6(groups, out):
     if im is not None:
         fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.6, label="discomfort")
     paths = _save_figure(fig, out, "fig6")
-    plt.close(fig)
     return paths
 
 
 def write_fig7(groups, out, n_points=201):
     """Fig. 7: mean and spread of input and reference intensity over normalised time."""
-    plt = _pyplot()
     labels = sorted(groups, key=_row_key)
-    fig, axes = plt.subplots(1, len(labels), figsize=(4.5 * len(labels), 3.8), squeeze=False,
-                             constrained_layout=True)
+    fig = _figure(figsize=(4.5 * len(labels), 3.8), constrained_layout=True)
+    axes = fig.subplots(1, len(labels), squeeze=False)
     u = np.linspace(0.0, 1.0, n_points)
     for j, label in enumerate(labels):
         ax = axes[0, j]
@@ -522,7 +632,6 @@ def write_fig7(groups, out, n_points=201):
             ax.legend(fontsize=8, loc="upper left")
     fig.suptitle("Fig. 7: input and reference intensity over normalised trial time", fontsize=11)
     paths = _save_figure(fig, out, "fig7")
-    plt.close(fig)
     return paths
 
 
@@ -534,13 +643,12 @@ def write_strain(groups, strain_path, out):
 
     from .strain_map import load_for_grid
 
-    plt = _pyplot()
     import matplotlib
 
     cmap = matplotlib.colormaps["hot"].with_extremes(bad="#9e9e9e")
     labels = sorted(groups, key=_row_key)
-    fig, axes = plt.subplots(len(labels), 3, figsize=(12.6, 3.9 * len(labels)), squeeze=False,
-                             constrained_layout=True)
+    fig = _figure(figsize=(12.6, 3.9 * len(labels)), constrained_layout=True)
+    axes = fig.subplots(len(labels), 3, squeeze=False)
     im = None
     for i, label in enumerate(labels):
         sessions = groups[label]
@@ -567,7 +675,6 @@ def write_strain(groups, strain_path, out):
     if im is not None:
         fig.colorbar(im, ax=axes.ravel().tolist(), shrink=0.6, label="level (0-1)")
     paths = _save_figure(fig, out, "strain")
-    plt.close(fig)
     return paths
 
 
@@ -575,7 +682,6 @@ def write_fig4(session, out, n_snapshots=5, stem=None):
     """A Fig. 4-style figure of one trial: the map drawn so far at ``n_snapshots`` times (max
     over AR; the current state a filled red dot, the previous snapshots' states hollow
     circles), the input i(t), and PE and SE over time. Returns the files written."""
-    plt = _pyplot()
     s = session
     t, alpha, x = s.t, s.alpha_hat_deg, s.intensity
     meta = s.metadata
@@ -596,7 +702,7 @@ def write_fig4(session, out, n_snapshots=5, stem=None):
         k0 = k + 1
         snaps.append(m.max_over_ar().copy())
     pe, se = s.pe_deg, s.se_deg
-    fig = plt.figure(figsize=(3.2 * len(idx), 8.4), constrained_layout=True)
+    fig = _figure(figsize=(3.2 * len(idx), 8.4), constrained_layout=True)
     gs = fig.add_gridspec(3, len(idx), height_ratios=[2.2, 1, 1])
     xlim, ylim = _view_limits(snaps[-1:] + [s.reference_map.max(axis=0)], pe, se, [alpha])
     for j, (k, snap) in enumerate(zip(idx, snaps)):
@@ -640,7 +746,6 @@ def write_fig4(session, out, n_snapshots=5, stem=None):
     fig.suptitle(f"{s.path.name}: the map as it was drawn (max over AR), the input, PE and SE "
                  f"(AR locked at 0){caption}", fontsize=11)
     paths = _save_figure(fig, out, stem or s.path.stem)
-    plt.close(fig)
     return paths
 
 
@@ -703,12 +808,12 @@ def _plain_or_none(x):
     return float(x) if isinstance(x, (int, float)) and math.isfinite(x) else None
 
 
-def _recovery_copy(src, delay_s, gain, region, true_map, floor, raw_rel, twin_rel, target):
+def _recovery_copy(src, delay_s, gain, region, true_map, floor, raw_rel, twin_rel, target, memo=None):
     """``src`` (the raw trial or its twin) with the familiarisation delay and/or gain removed
     (`compensate`), its metadata's ``recovery`` re-scored over the RAW trial's ``region`` and
     the corrections recorded (``recovery_correction``), written as a full session file at
     ``target``; returns the corrected map."""
-    arrays, metadata = compensate(src, delay_s, "familiarisation", gain=gain)
+    arrays, metadata = compensate(src, delay_s, "familiarisation", gain=gain, memo=memo)
     error = recovery_error(arrays["map"], true_map, region)
     loc = location_shifts(arrays["alpha_hat_deg"], arrays["felt_intensity"], drawn_intensity(arrays, metadata))
     metadata["recovery"] = {"error": _plain_or_none(error), "floor": _plain_or_none(floor),
@@ -722,7 +827,7 @@ def _recovery_copy(src, delay_s, gain, region, true_map, floor, raw_rel, twin_re
     return arrays["map"]
 
 
-def _recovery_trial(s, twin, fam, directory, out):
+def _recovery_trial(s, twin, fam, directory, out, memo=None):
     """One raw patient trial's waterfall (a `RECOVERY_COLUMNS` row) and the maps the figure
     shows; the corrected copies go under ``out/recovery/<step>/``."""
     meta = s.metadata
@@ -730,7 +835,8 @@ def _recovery_trial(s, twin, fam, directory, out):
     res, widths, threshold = _grid(s)
     # The region is the raw trial's, and stays so for every copy: the twin moves the arm
     # along another true path, but it is judged on where the raw trial's ideal map lies.
-    region, ideal = recovery_region(s.alpha_true_deg, s.felt_intensity, res, widths, threshold)
+    region, ideal = (memo or _NO_MEMO)(recovery_region, s.alpha_true_deg, s.felt_intensity, res, widths,
+                                       threshold)
     true_map = s.true_discomfort_map
     rel = _rel(s, directory)
     pid = str(meta.get("participant"))
@@ -752,7 +858,7 @@ def _recovery_trial(s, twin, fam, directory, out):
     def copy(step, src, delay, gain):
         target = out / "recovery" / step / _rel(src, directory)
         m = _recovery_copy(src, delay, gain, region, true_map, floor, rel, twin_rel if src is twin else None,
-                           target)
+                           target, memo)
         row[step] = recovery_error(m, true_map, region)
         maps[step] = m
 
@@ -780,14 +886,15 @@ def _recovery_trial(s, twin, fam, directory, out):
     return row, maps, region
 
 
-def analyze_recovery(sessions, directory, out, stream=None):
+def analyze_recovery(sessions, directory, out, stream=None, memo=None):
     """The simulated patients' part of `analyze` (DESIGN.md section 5; module `recovery`).
 
     ``sessions``: the patient trials read (familiarisations, raw trials, calibrated twins).
     Each raw trial is paired with its twin (`recovery.pair_twins`), corrected with its
     patient's familiarisation delay and gain, and every error is taken over the raw trial's
     region. Returns ``(per-trial rows, per-task waterfall rows, unpaired twins, figure
-    input)``; writes the corrected copies under ``out/recovery/``."""
+    input)``; writes the corrected copies under ``out/recovery/``. ``memo``: the run's
+    `MapMemo`."""
     err = stream or sys.stderr
     fam = _patient_fam_info([s for s in sessions if s.metadata.get("familiarisation")])
     trials = [s for s in sessions if not s.metadata.get("familiarisation")
@@ -802,7 +909,7 @@ def analyze_recovery(sessions, directory, out, stream=None):
     for name, group in groups.items():
         for s in sorted(group, key=lambda s: str(s.path)):
             twin = by_id.get(pairs[str(s.path)])
-            row, maps, region = _recovery_trial(s, twin, fam, directory, out)
+            row, maps, region = _recovery_trial(s, twin, fam, directory, out, memo)
             row["task"] = name
             rows.append(row)
             if shown is None:
@@ -822,12 +929,11 @@ def write_recovery_figure(shown, out, stem="recovery"):
     the corrected ones (maximum over AR, AR locked at 0), the raw trial's region outlined,
     each with its recovery error over that region. Returns the files written."""
     s, maps, region, row = shown
-    plt = _pyplot()
     panels = [("true", "latent field (true)"), ("ideal", "ideal patient (floor)"), ("raw", "drawn (raw)")]
     panels += [(k, STEP_TITLES[k]) for k in ("delay_gain", "all") if k in maps]
     pe, se = s.pe_deg, s.se_deg
-    fig, axes = plt.subplots(1, len(panels), figsize=(3.6 * len(panels), 3.9), squeeze=False,
-                             constrained_layout=True)
+    fig = _figure(figsize=(3.6 * len(panels), 3.9), constrained_layout=True)
+    axes = fig.subplots(1, len(panels), squeeze=False)
     flat = [maps[k].max(axis=0) for k, _ in panels]
     xlim, ylim = _view_limits(flat, pe, se, [s.alpha_true_deg])
     outline = region.any(axis=0).astype(float)
@@ -850,7 +956,6 @@ def write_recovery_figure(shown, out, stem="recovery"):
     fig.suptitle(f"{s.path.name} (patient {row['patient']}): maps (max over AR); cyan: the raw trial's "
                  "region, white: the true path", fontsize=10)
     paths = _save_figure(fig, out, stem)
-    plt.close(fig)
     return paths
 
 
@@ -948,6 +1053,7 @@ def analyze(directory, out, fig4=None, delay_source="fam", stream=None, strain_m
         raise UsageError("bullet-therapy analyze: --out: the report folder must not be the study folder "
                          "itself (derived files are never written beside the trials)")
     report = Report(out=out)
+    memo = MapMemo()
     sessions = []
     seen_files, seen_contents = {}, {}      # resolved path / content key -> the first file
     for path in find_sessions(directory, exclude=[out]):
@@ -988,7 +1094,7 @@ def analyze(directory, out, fig4=None, delay_source="fam", stream=None, strain_m
               f"reported as rows {', '.join(names)}", file=err)
     for name, group in groups.items():
         for s in group:
-            report.trials.append(_analyse_trial(s, directory, out, fam, delay_source, name))
+            report.trials.append(_analyse_trial(s, directory, out, fam, delay_source, name, memo))
     for name in groups:
         report.table.append(_table_row(name, [r for r in report.trials if r.task == name]))
 
@@ -1014,7 +1120,7 @@ def analyze(directory, out, fig4=None, delay_source="fam", stream=None, strain_m
     recovery_text = ""
     if patients:
         report.recovery, report.recovery_table, report.unpaired_twins, shown = analyze_recovery(
-            patients, directory, out, err)
+            patients, directory, out, err, memo)
         report.files.append(_write_csv(out / "recovery.csv", RECOVERY_COLUMNS, report.recovery))
         report.files.append(_write_csv(out / "recovery_tasks.csv", RECOVERY_TABLE_COLUMNS, report.recovery_table))
         recovery_text = recovery_md(report.recovery_table, report.recovery, report.unpaired_twins, directory)
@@ -1034,10 +1140,11 @@ def _shown(path, directory):
         return str(path)
 
 
-def _analyse_trial(s, directory, out, fam, delay_source, row=None):
+def _analyse_trial(s, directory, out, fam, delay_source, row=None, memo=None):
     """One reference trial: its stored scores, floor and ceiling, location, and the
     compensated copies (written under ``out``). ``row``: its Table I row name (`_task_rows`;
-    by default its task label)."""
+    by default its task label). ``memo``: the run's `MapMemo`."""
+    memo = memo or _NO_MEMO
     try:
         rel = s.path.resolve().relative_to(directory.resolve()).as_posix()
     except ValueError:      # reached through a symbolic link from outside
@@ -1053,8 +1160,8 @@ def _analyse_trial(s, directory, out, fam, delay_source, row=None):
                     response_delay(t, ref_i, s.intensity), fd, fg)
     ar = s.ar_deg
     resolution = float(s.metadata.get("resolution_deg", ar[1] - ar[0] if len(ar) > 1 else 4.0))
-    b = baselines(alpha, ref_i, s.reference_map, resolution,
-                  tuple(s.metadata.get("widths_deg", (60.0, 25.0, 25.0))), threshold)
+    b = memo(baselines, alpha, ref_i, s.reference_map, resolution,
+             tuple(s.metadata.get("widths_deg", (60.0, 25.0, 25.0))), threshold)
     for k, v in b.items():
         setattr(r, k, v)
     raw = location_shifts(alpha, ref_i, s.intensity)
@@ -1068,7 +1175,7 @@ def _analyse_trial(s, directory, out, fam, delay_source, row=None):
         use, source = r.delay_s, "response_delay"
     if not math.isfinite(use):
         return r                    # not compensated (no familiarisation delay)
-    arrays, metadata = compensate(s, use, source)
+    arrays, metadata = compensate(s, use, source, memo=memo)
     target = out / "compensated" / rel
     target.parent.mkdir(parents=True, exist_ok=True)
     write_session(target, arrays, metadata, overwrite=True)
@@ -1084,7 +1191,7 @@ def _analyse_trial(s, directory, out, fam, delay_source, row=None):
     r.abs_centroid_shift_compensated_deg = comp["abs_centroid_shift_deg"]
     r.n_missed_compensated = comp["n_missed"]
     if math.isfinite(fg) and fg > 0:
-        arrays, metadata = compensate(s, use, source, gain=fg)
+        arrays, metadata = compensate(s, use, source, gain=fg, memo=memo)
         target = out / "gain_compensated" / rel
         target.parent.mkdir(parents=True, exist_ok=True)
         write_session(target, arrays, metadata, overwrite=True)

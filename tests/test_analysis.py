@@ -1,7 +1,9 @@
 """The analysis (Table I, figures, delay compensation) and the CSV export, on synthetic
 session files written with session_file: known delays, known scores, broken files."""
 
+import collections
 import csv
+import hashlib
 import io
 import os
 import shutil
@@ -226,6 +228,45 @@ def test_fig4_on_request(synthetic_study, tmp_path):
     assert run_analyze(str(synthetic_study), str(out), fig4=["sub-02_task-B_run-1"]) == 0
     assert sorted(p.name for p in (out / "fig4").iterdir()) == ["sub-02_task-B_run-1.pdf",
                                                                  "sub-02_task-B_run-1.png"]
+
+
+def _map_key(alpha_deg, intensity, resolution_deg, widths_deg):
+    h = hashlib.sha256()
+    for a in (alpha_deg, intensity):
+        h.update(np.ascontiguousarray(a, dtype=float).tobytes())
+    h.update(repr((float(resolution_deg), tuple(float(w) for w in widths_deg))).encode())
+    return h.hexdigest()
+
+
+def test_each_distinct_map_is_drawn_once_in_an_analyze_run(synthetic_study, tmp_path, monkeypatch):
+    # Every map drawn from samples goes through DiscomfortMap.from_samples; what the analysis
+    # must draw is derived here from the files and DESIGN.md sections 3 and 5 alone.
+    calls = collections.Counter()
+    build = DiscomfortMap.from_samples.__func__
+
+    def counted(cls, alpha_deg, intensity, resolution_deg=4.0, widths_deg=(60.0, 25.0, 25.0)):
+        calls[_map_key(alpha_deg, intensity, resolution_deg, widths_deg)] += 1
+        return build(cls, alpha_deg, intensity, resolution_deg, widths_deg)
+
+    monkeypatch.setattr(DiscomfortMap, "from_samples", classmethod(counted))
+    report = analyze(synthetic_study, tmp_path / "report")
+    fam = {"01": (0.6, 0.8), "02": (1.2, 0.8)}                  # as synthetic_study wrote them
+    expected = set()
+    trials = sorted(synthetic_study.glob("sub-*/sub-*_task-[AB]_run-*.npz"))
+    for f in trials:
+        s = read_session(f)
+        grid = (s.ar_deg[1] - s.ar_deg[0], s.metadata["widths_deg"])     # the grid spacing: its axes
+        delay, gain = fam[s.metadata["participant"]]
+        shifted = compensated_intensity(s.t, s.intensity, delay)
+        expected.add(_map_key(s.alpha_hat_deg, np.clip(s.reference_intensity, 0.0, 1.0), *grid))  # perfect
+        expected.add(_map_key(s.alpha_hat_deg, shifted, *grid))                              # delay removed
+        expected.add(_map_key(s.alpha_hat_deg, np.where(np.isfinite(shifted),              # and the gain
+                                                        np.clip(shifted / gain, 0.0, 1.0), np.nan), *grid))
+    assert len(report.trials) == len(trials) == 8
+    # every trial runs the same path: one perfect participant's map for all eight
+    assert len(expected) == 1 + 2 * 8
+    assert set(calls) == expected
+    assert sorted(calls.values()) == [1] * len(expected)
 
 
 def test_a_broken_file_is_named_in_one_line_and_skipped(synthetic_study, tmp_path, capsys):
