@@ -142,21 +142,24 @@ def jacobian(q):
 
     Also returns the flange pose: ``J, p, R``.
     """
-    F = np.array(_frames_scalar(q))
-    P = F[:, :3]
-    p_ee = P[7]
-    # joint i's axis in the base frame is link i's axis (the joint rotation leaves it alone):
-    # z for joints 1, 3, 5, 7 (columns 9:12), +-y for 2, 4, 6 (columns 6:9)
-    z = np.empty((7, 3))
-    z[0::2] = F[0:7:2, 9:12]
-    z[1::2] = F[1:7:2, 6:9] * np.array([[1.0], [-1.0], [1.0]])
-    r = p_ee - P[:7]
-    J = np.empty((6, 7))
-    J[0] = z[:, 1] * r[:, 2] - z[:, 2] * r[:, 1]  # z x r, written out (np.cross is slow)
-    J[1] = z[:, 2] * r[:, 0] - z[:, 0] * r[:, 2]
-    J[2] = z[:, 0] * r[:, 1] - z[:, 1] * r[:, 0]
-    J[3:] = z.T
-    return J, p_ee, F[7, 3:].reshape(3, 3).T
+    F = _frames_scalar(q)
+    f7 = F[7]
+    ex, ey, ez = f7[0], f7[1], f7[2]
+    cols = []
+    for i in range(7):
+        f = F[i]
+        # joint i's axis in the base frame is link i's axis (the joint rotation leaves it
+        # alone): z for joints 1, 3, 5, 7, +-y for 2, 4, 6
+        if i % 2 == 0:
+            z0, z1, z2 = f[9], f[10], f[11]
+        elif i == 3:
+            z0, z1, z2 = f[6] * -1.0, f[7] * -1.0, f[8] * -1.0
+        else:
+            z0, z1, z2 = f[6], f[7], f[8]
+        r0, r1, r2 = ex - f[0], ey - f[1], ez - f[2]
+        cols.append((z1 * r2 - z2 * r1, z2 * r0 - z0 * r2, z0 * r1 - z1 * r0, z0, z1, z2))   # z x r; z
+    J = np.array(cols).T.copy()          # C order, as BLAS saw it before (the same sums)
+    return J, np.array(f7[:3]), np.array(f7[3:]).reshape(3, 3).T
 
 
 def rotvec_from_matrix(R):
@@ -187,6 +190,34 @@ def pose_error(p_target, R_target, p, R):
     return e
 
 
+def _rotvec_fast(R):
+    """`rotvec_from_matrix` of a (3, 3) array away from pi, in plain floats (the same numbers:
+    the same operations in the same order), else None. For the IK's inner loop."""
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
+    c = (r00 + r11 + r22 - 1.0) / 2.0
+    c = min(1.0, max(-1.0, c))
+    angle = math.acos(c)
+    if angle > math.pi - 1e-4:
+        return None
+    w0, w1, w2 = r21 - r12, r02 - r20, r10 - r01
+    if angle < 1e-6:
+        return (0.5 * w0, 0.5 * w1, 0.5 * w2)
+    f = angle / (2.0 * math.sin(angle))
+    return (w0 * f, w1 * f, w2 * f)
+
+
+try:
+    # np.linalg.solve's own LAPACK kernels without its per-call checks (the IK calls them
+    # hundreds of times a solve, on well-conditioned damped 6x6 systems): the same numbers
+    from numpy.linalg import _umath_linalg
+
+    def _solve_vec(a, b):
+        return _umath_linalg.solve1(a, b, signature="dd->d")
+    _solve_vec(np.eye(2), np.ones(2))
+except (ImportError, AttributeError, TypeError):  # pragma: no cover - another numpy
+    _solve_vec = np.linalg.solve
+
+
 def joint_margin_deg(q):
     """Smallest distance (deg) of any joint to its limit (negative when outside)."""
     return float(np.min(JOINT_LIMITS_DEG - np.abs(np.degrees(q))))
@@ -204,30 +235,39 @@ def ik(p_target, R_target, q0, iters=200, tol=1e-7, damping=0.02, nullspace_step
     """
     q = np.array(q0, dtype=float)
     lim = JOINT_LIMITS
+    neg_lim = -lim
     err = np.inf
     ns_done = 0
     I6 = np.eye(6)
+    ns_damp = 1e-9 * I6
+    p_target = np.asarray(p_target)
+    R_target = np.asarray(R_target)
     for _ in range(iters):
         J, p, R = jacobian(q)
-        e = pose_error(p_target, R_target, p, R)
-        err = float(np.linalg.norm(e))
+        e = np.empty(6)
+        e[:3] = p_target - p
+        R_err = R_target @ R.T
+        w = _rotvec_fast(R_err)
+        e[3:] = rotvec_from_matrix(R_err) if w is None else w
+        err = math.sqrt(e.dot(e))           # np.linalg.norm of a vector, without its wrapper
+        JT = J.T
         if err < tol:
             if ns_done >= nullspace_steps:
                 break
             ns_done += 1
             grad = -4.0 * (q / lim) ** 3 / lim
-            dq = nullspace_gain * (grad - J.T @ np.linalg.solve(J @ J.T + 1e-9 * I6, J @ grad))
-            step = np.max(np.abs(dq))
+            dq = nullspace_gain * (grad - JT @ _solve_vec(J @ JT + ns_damp, J @ grad))
+            step = np.abs(dq).max()
             if step > nullspace_max_step:
                 dq *= nullspace_max_step / step
         else:
             # damped far from the target, nearly plain Gauss-Newton close to it
             lam = damping if err > 1e-3 else 0.05 * damping
-            dq = J.T @ np.linalg.solve(J @ J.T + (lam * lam) * I6, e)
-            step = np.max(np.abs(dq))
+            dq = JT @ _solve_vec(J @ JT + (lam * lam) * I6, e)
+            step = np.abs(dq).max()
             if step > 0.3:
                 dq *= 0.3 / step
-        q = np.clip(q + dq, -lim, lim)
+        q = np.minimum(np.maximum(q + dq, neg_lim), lim)     # np.clip, without its wrapper
     return q, err
 
 

@@ -110,7 +110,7 @@ class TrialLoop:
     """One trial. Build it, call `begin`, then `advance` until `done`, then `result`.
 
     ``world`` follows the `bullet_therapy.world.TherapyWorld` interface (check_path, settle,
-    set_mode, step, estimate, ground_truth); ``source`` gives the input (see
+    set_mode, steps (and step, to idle), estimate, ground_truth, safety_readings); ``source`` gives the input (see
     `bullet_therapy.inputs`); ``audio``, if given, is told each beep onset as it is scheduled,
     from the first at t = 0; ``recorder``, if given, is opened when the trial begins (it may
     settle the run number) and handed what was logged at least every second of session time
@@ -240,7 +240,7 @@ class TrialLoop:
         ran = 0
         task, world = self.task, self.world
         n_sub, table = self.n_sub, self._table
-        step = world.step
+        steps = world.steps
         while ran < n_samples and not self.done and not self.paused:
             rate = self.rate
             clock = self.task_clock
@@ -259,8 +259,7 @@ class TrialLoop:
                 # makes "never past the limits" hold on every cycle, whatever moved the task clock.
                 np.clip(refs, self._rom_lo, self._rom_hi, out=refs)
                 end = float(clocks[-1])
-            for a, v in zip(refs.tolist(), rates.tolist()):
-                step(a, v)
+            steps(refs.tolist(), rates.tolist())
             self.task_clock = end
             self._sample(refs[-1].copy())
             ran += 1

@@ -508,6 +508,7 @@ class TherapyWorld:
                 p.setPhysicsEngineParameter(constraintSolverType=p.CONSTRAINT_SOLVER_LCP_DANTZIG,
                                             physicsClientId=c)
         self._trail_last = None
+        self._st = None
         if gui:
             # the window's own panels only when asked for; the camera on the person and the robot
             p.configureDebugVisualizer(p.COV_ENABLE_GUI, 1 if panels else 0, physicsClientId=c)
@@ -650,16 +651,25 @@ class TherapyWorld:
         self._arm_masses = np.array([m for m, _ in self._arm_model])
         self._arm_coms = np.array([c_ for _, c_ in self._arm_model])
 
+    def _joint_states(self):
+        """The robot's joint states since the last physics step, read once: the estimator
+        reads them after a step and the next step's control law and slow terms use the same."""
+        st = self._st
+        if st is None:
+            st = self._st = p.getJointStates(self.robot, self._rj, physicsClientId=self.cid)
+        return st
+
     def _read_encoders(self):
         """The joint angles (rad, 7 values) as the robot reads them for estimation and
         calibration: the simulator's, plus ``encoder_noise_deg`` of Gaussian noise."""
-        q = [s_[0] for s_ in p.getJointStates(self.robot, self._rj, physicsClientId=self.cid)]
+        q = [s_[0] for s_ in self._joint_states()]
         if self._noise_rad:
             return np.array(q) + self._rng.normal(0.0, self._noise_rad, 7)
         return q        # a list: the numpy FK reads it as floats, and the estimator runs at 100 Hz
 
     def _reset_pose(self, alpha, q):
         c = self.cid
+        self._st = None
         for i in range(7):
             p.resetJointState(self.robot, i, float(q[i]), 0.0, physicsClientId=c)
         hq = np.radians([alpha[1], alpha[2], alpha[0]])
@@ -703,7 +713,7 @@ class TherapyWorld:
     def _stats_reset(self):
         self._n = 0
         self._tau_rate_sq = np.zeros(7)
-        self._taus = []                    # the torques (lists) since the last flush
+        self._taus = []                    # the torques since the last flush, 7 a step, flat
         self._tau_prev = self._tau.tolist()
         self._min_margin = np.inf
         self._max_vel_ratio = 0.0
@@ -762,7 +772,7 @@ class TherapyWorld:
         equal :mod:`bullet_therapy.iiwa` to 1e-14 and cost a fifth of the numpy Jacobian);
         the estimator uses the numpy FK."""
         c = self.cid
-        ql = [s_[0] for s_ in p.getJointStates(self.robot, self._rj, physicsClientId=c)]
+        ql = [s_[0] for s_ in self._joint_states()]
         z7 = [0.0] * 7
         jl, ja = p.calculateJacobian(self.robot, iiwa.FLANGE_LINK, self._fl_com, ql, z7, z7, physicsClientId=c)
         J = np.array(jl + ja)
@@ -1100,112 +1110,130 @@ class TherapyWorld:
         ``slow_period`` steps (40 ms; see :meth:`_slow_update`); in between the reference
         pose moves on with its exact twist.
         """
-        c = self.cid
-        k = self._k
+        self.steps((alpha_ref_deg,), (alpha_ref_vel_deg_s,))
+
+    def steps(self, alpha_refs_deg, alpha_ref_vels_deg_s):
+        """One 1 ms `step` for each reference and its rate (two sequences of the same length),
+        in order: the same steps, without a Python call and its look-ups every millisecond
+        (the session loop runs its 10 ms sample like this)."""
+        c, robot, rj, body, hj = self.cid, self.robot, self._rj, self.body, self._hj
+        get_states, send, simulate, torque = p.getJointStates, p.setJointMotorControlArray, p.stepSimulation, \
+            p.TORQUE_CONTROL
+        slow_period, human_period, human_phase = self._slow_period, self._human_period, self._human_phase
+        vc, lim, neg_lim, taylor = self._vel_check, self._lim, self._neg_lim, self._taylor
         prof = self._prof
-        if prof is not None:
-            t0 = _perf()
-        # --- slow terms: every slow_period steps the reference mapping, the null-space
-        # reference and the slowly varying terms; the person's torques in between
-        if k % self._slow_period == 0:
-            P = self.params
-            if self._mode == "therapy":
-                self._set_reference(alpha_ref_deg, alpha_ref_vel_deg_s)
-            elif self._mode == "compliant":
-                self._alpha_ref = np.asarray(alpha_ref_deg, float)
-                self._alpha_ref_vel = np.asarray(alpha_ref_vel_deg_s, float)
-            if k % P.ik_period == 0:
-                if self._mode == "compliant":
-                    self._q_r = self._robot_state()[0]
-                else:
-                    self._update_q_r()
-            self._slow_update()
-        elif k % self._human_period == self._human_phase:
-            self._human_update()
-        if prof is not None:
-            t1 = _perf()
-            prof[0] += t1 - t0
-        # --- robot: read encoders (and the flange state), impedance law, send torques
-        q_l, qd_l, _, _ = zip(*p.getJointStates(self.robot, self._rj, physicsClientId=c))
-        self._qd_last = qd_l
-        if self._taylor:
-            # ndarray.dot: the same BLAS call as @, with less dispatch
-            tau = self._Gt.dot(np.array(q_l + qd_l + (self._t - self._t0,)))
-            tau += self._ct
-        else:
-            ls = p.getLinkState(self.robot, 7, 1, 1, physicsClientId=c)
-            x, y, z = ls[4]  # link frame = flange (its COM is at its origin)
-            bx, by, bz, bw = ls[5]
-            ax, ay, az, aw = self._qr_quat
-            # q_err = q_ref * conj(q): the rotation R_r R^T, as a rotation vector
-            ew = aw * bw + ax * bx + ay * by + az * bz
-            ex = -aw * bx + ax * bw - ay * bz + az * by
-            ey = -aw * by + ax * bz + ay * bw - az * bx
-            ez = -aw * bz - ax * by + ay * bx + az * bw
-            if ew < 0.0:
-                ew, ex, ey, ez = -ew, -ex, -ey, -ez
-            sn = math.sqrt(ex * ex + ey * ey + ez * ez)
-            f = 2.0 * math.atan2(sn, ew) / sn if sn > 1e-12 else 2.0
-            zf = [x, y, z, f * ex, f * ey, f * ez]
-            zf += ls[6]
-            zf += ls[7]
-            zf += q_l
-            zf += qd_l
-            zf.append(self._t - self._t_r)
-            tau = self._G @ np.array(zf)
-            tau += self._c
-        vc = self._vel_check
-        if max(qd_l) > vc or min(qd_l) < -vc:
-            P = self.params
-            tau += velocity_limit_torque(np.array(qd_l), P.velocity_limit_gain, P.velocity_limit_fraction)
-        tl = tau.tolist()
-        if any(map(_gt, map(abs, tl), _TORQUE_LIMITS)):      # saturated: clip (NaN stays NaN)
-            np.minimum(tau, self._lim, out=tau)
-            np.maximum(tau, self._neg_lim, out=tau)
+        for alpha_ref_deg, alpha_ref_vel_deg_s in zip(alpha_refs_deg, alpha_ref_vels_deg_s):
+            k = self._k
+            if prof is not None:
+                t0 = _perf()
+            # --- slow terms: every slow_period steps the reference mapping, the null-space
+            # reference and the slowly varying terms; the person's torques in between
+            if k % slow_period == 0:
+                mode = self._mode
+                if mode == "therapy":
+                    self._set_reference(alpha_ref_deg, alpha_ref_vel_deg_s)
+                elif mode == "compliant":
+                    self._alpha_ref = np.asarray(alpha_ref_deg, float)
+                    self._alpha_ref_vel = np.asarray(alpha_ref_vel_deg_s, float)
+                if k % self.params.ik_period == 0:
+                    if mode == "compliant":
+                        self._q_r = self._robot_state()[0]
+                    else:
+                        self._update_q_r()
+                self._slow_update()
+            elif k % human_period == human_phase:
+                self._human_update()
+            if prof is not None:
+                t1 = _perf()
+                prof[0] += t1 - t0
+            # --- robot: read encoders (and the flange state), impedance law, send torques
+            st = self._st
+            if st is None:      # (not read since the last physics step)
+                st = get_states(robot, rj, physicsClientId=c)
+            q_l, qd_l, _, _ = zip(*st)
+            self._qd_last = qd_l
+            if taylor:
+                # ndarray.dot: the same BLAS call as @, with less dispatch
+                tau = self._Gt.dot(np.array(q_l + qd_l + (self._t - self._t0,)))
+                tau += self._ct
+            else:
+                tau = self._exact_law(q_l, qd_l)
+            if max(qd_l) > vc or min(qd_l) < -vc:
+                P = self.params
+                tau += velocity_limit_torque(np.array(qd_l), P.velocity_limit_gain, P.velocity_limit_fraction)
             tl = tau.tolist()
-        # the torque-rate statistics are summed once a block (see _flush_torque_rate)
-        taus = self._taus
-        taus.append(tl)
-        if len(taus) == _TAU_BLOCK:
-            self._flush_torque_rate()
-        self._tau = tau
-        p.setJointMotorControlArray(self.robot, self._rj, p.TORQUE_CONTROL, forces=tl, physicsClientId=c)
-        # --- the person (torques of the last human update; damping is PyBullet's)
-        p.setJointMotorControlArray(self.body, self._hj, p.TORQUE_CONTROL, forces=self._tau_h,
-                                    physicsClientId=c)
-        if self._push is not None:
-            # At the forearm's centre of mass (in WORLD_FRAME the position is a world point).
-            com = p.getLinkState(self.body, _H_FOREARM, physicsClientId=c)[0]
-            p.applyExternalForce(self.body, _H_FOREARM, self._push, com, p.WORLD_FRAME,
-                                 physicsClientId=c)
-        if prof is not None:
-            t2 = _perf()
-            prof[1] += t2 - t1
-        p.stepSimulation(physicsClientId=c)
-        if prof is not None:
-            prof[2] += _perf() - t2
-            prof[3] += 1
-        # --- bookkeeping (plain floats: the same values numpy gives, at a tenth of the cost)
-        self._k = k = k + 1
-        self._t += DT
-        self._n += 1
-        if k % 10 == 0:
-            m = min(map(_sub, _JOINT_LIMITS, map(abs, q_l)))
-            self._min_margin = min(self._min_margin, math.degrees(m))
-            self._max_vel_ratio = max(self._max_vel_ratio, max(map(_truediv, map(abs, qd_l), _VELOCITY_LIMITS)))
-            if any(map(_ge, map(abs, tl), _TORQUE_LIMITS)):
-                self._n_saturated += 1
+            if any(map(_gt, map(abs, tl), _TORQUE_LIMITS)):      # saturated: clip (NaN stays NaN)
+                np.minimum(tau, lim, out=tau)
+                np.maximum(tau, neg_lim, out=tau)
+                tl = tau.tolist()
+            # the torque-rate statistics are summed once a block (see _flush_torque_rate)
+            taus = self._taus
+            taus += tl
+            if len(taus) == 7 * _TAU_BLOCK:
+                self._flush_torque_rate()
+            self._tau = tau
+            send(robot, rj, torque, forces=tl, physicsClientId=c)
+            # --- the person (torques of the last human update; damping is PyBullet's)
+            send(body, hj, torque, forces=self._tau_h, physicsClientId=c)
+            if self._push is not None:
+                # At the forearm's centre of mass (in WORLD_FRAME the position is a world point).
+                com = p.getLinkState(body, _H_FOREARM, physicsClientId=c)[0]
+                p.applyExternalForce(body, _H_FOREARM, self._push, com, p.WORLD_FRAME, physicsClientId=c)
+            if prof is not None:
+                t2 = _perf()
+                prof[1] += t2 - t1
+            simulate(physicsClientId=c)
+            self._st = None
+            if prof is not None:
+                prof[2] += _perf() - t2
+                prof[3] += 1
+            # --- bookkeeping (plain floats: the same values numpy gives, at a tenth of the cost)
+            self._k = k = k + 1
+            self._t += DT
+            self._n += 1
+            if k % 10 == 0:
+                m = min(map(_sub, _JOINT_LIMITS, map(abs, q_l)))
+                self._min_margin = min(self._min_margin, math.degrees(m))
+                self._max_vel_ratio = max(self._max_vel_ratio,
+                                          max(map(_truediv, map(abs, qd_l), _VELOCITY_LIMITS)))
+                if any(map(_ge, map(abs, tl), _TORQUE_LIMITS)):
+                    self._n_saturated += 1
+
+    def _exact_law(self, q_l, qd_l):
+        """The impedance law at the flange's exact pose (``controller.pose = "exact"``)."""
+        ls = p.getLinkState(self.robot, 7, 1, 1, physicsClientId=self.cid)
+        x, y, z = ls[4]  # link frame = flange (its COM is at its origin)
+        bx, by, bz, bw = ls[5]
+        ax, ay, az, aw = self._qr_quat
+        # q_err = q_ref * conj(q): the rotation R_r R^T, as a rotation vector
+        ew = aw * bw + ax * bx + ay * by + az * bz
+        ex = -aw * bx + ax * bw - ay * bz + az * by
+        ey = -aw * by + ax * bz + ay * bw - az * bx
+        ez = -aw * bz - ax * by + ay * bx + az * bw
+        if ew < 0.0:
+            ew, ex, ey, ez = -ew, -ex, -ey, -ez
+        sn = math.sqrt(ex * ex + ey * ey + ez * ez)
+        f = 2.0 * math.atan2(sn, ew) / sn if sn > 1e-12 else 2.0
+        zf = [x, y, z, f * ex, f * ey, f * ez]
+        zf += ls[6]
+        zf += ls[7]
+        zf += q_l
+        zf += qd_l
+        zf.append(self._t - self._t_r)
+        tau = self._G @ np.array(zf)
+        tau += self._c
+        return tau
 
     def _flush_torque_rate(self):
         """Add the block of torques since the last flush to the torque-rate sum: the same
         sequence of additions as adding each step's squared change as it comes."""
         taus = self._taus
         if taus:
-            rows = np.array([self._tau_prev] + taus)
+            rows = np.array(self._tau_prev + taus).reshape(-1, 7)
             d = rows[1:] - rows[:-1]
             d *= d
             self._tau_rate_sq = np.add.reduce(np.vstack([self._tau_rate_sq[None], d]), axis=0)
-            self._tau_prev = taus[-1]
+            self._tau_prev = taus[-7:]
             self._taus = []
 
     def joint_positions(self):

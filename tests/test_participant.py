@@ -168,8 +168,8 @@ class StubWorld:
     def set_mode(self, mode):
         pass
 
-    def step(self, alpha_ref, rate):
-        self.alpha = np.asarray(alpha_ref, dtype=float)
+    def steps(self, alpha_refs, rates):
+        self.alpha = np.asarray(alpha_refs[-1], dtype=float)
 
     def estimate(self):
         return self.alpha.copy()
