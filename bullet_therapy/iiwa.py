@@ -206,16 +206,22 @@ def _rotvec_fast(R):
     return (w0 * f, w1 * f, w2 * f)
 
 
+def solve(a, b):
+    """``np.linalg.solve(a, b)`` for a float (n, n) ``a`` and a (n,) or (n, k) ``b``: LAPACK's
+    own kernel without numpy's per-call checks (~10 us: the IK and the controller call it
+    on well-conditioned damped 6x6 systems hundreds of times a second), the same numbers."""
+    if _umath_linalg is None:  # pragma: no cover - a numpy without the private module
+        return np.linalg.solve(a, b)
+    return (_umath_linalg.solve1 if b.ndim == 1 else _umath_linalg.solve)(a, b, signature="dd->d")
+
+
 try:
-    # np.linalg.solve's own LAPACK kernels without its per-call checks (the IK calls them
-    # hundreds of times a solve, on well-conditioned damped 6x6 systems): the same numbers
     from numpy.linalg import _umath_linalg
 
-    def _solve_vec(a, b):
-        return _umath_linalg.solve1(a, b, signature="dd->d")
-    _solve_vec(np.eye(2), np.ones(2))
-except (ImportError, AttributeError, TypeError):  # pragma: no cover - another numpy
-    _solve_vec = np.linalg.solve
+    _umath_linalg.solve1(np.eye(2), np.ones(2), signature="dd->d")
+    _umath_linalg.solve(np.eye(2), np.eye(2), signature="dd->d")
+except (ImportError, AttributeError, TypeError):  # pragma: no cover
+    _umath_linalg = None
 
 
 def joint_margin_deg(q):
@@ -256,14 +262,14 @@ def ik(p_target, R_target, q0, iters=200, tol=1e-7, damping=0.02, nullspace_step
                 break
             ns_done += 1
             grad = -4.0 * (q / lim) ** 3 / lim
-            dq = nullspace_gain * (grad - JT @ _solve_vec(J @ JT + ns_damp, J @ grad))
+            dq = nullspace_gain * (grad - JT @ solve(J @ JT + ns_damp, J @ grad))
             step = np.abs(dq).max()
             if step > nullspace_max_step:
                 dq *= nullspace_max_step / step
         else:
             # damped far from the target, nearly plain Gauss-Newton close to it
             lam = damping if err > 1e-3 else 0.05 * damping
-            dq = JT @ _solve_vec(J @ JT + (lam * lam) * I6, e)
+            dq = JT @ solve(J @ JT + (lam * lam) * I6, e)
             step = np.abs(dq).max()
             if step > 0.3:
                 dq *= 0.3 / step

@@ -408,17 +408,6 @@ _TORQUE_LIMITS = tuple(iiwa.TORQUE_LIMITS_NM.tolist())
 
 _EYE7 = np.eye(7)
 _DAMP6 = 1e-8 * np.eye(6)
-try:
-    # np.linalg.solve's own LAPACK kernel without its ~20 us of Python checks (the controller
-    # calls it every 40 ms on a well-conditioned 6x6): the same numbers
-    from numpy.linalg import _umath_linalg
-
-    def _solve(a, b):
-        return _umath_linalg.solve(a, b, signature="dd->d")
-    _solve(np.eye(2), np.eye(2))
-except (ImportError, AttributeError, TypeError):  # pragma: no cover - another numpy
-    _solve = np.linalg.solve
-
 
 class TherapyWorld:
     """The robot, the person and the brace in one PyBullet world, stepped at 1 kHz.
@@ -782,7 +771,7 @@ class TherapyWorld:
         self._J = J
         JT = J.T
         # N = I - J^T J^{+T} with J^+ = J^T (J J^T)^-1 (full row rank; slightly damped)
-        N = _EYE7 - JT @ _solve(J @ JT + _DAMP6, J)
+        N = _EYE7 - JT @ iiwa.solve(J @ JT + _DAMP6, J)
         self._N = N
         compliant = self._mode == "compliant"
         if compliant:

@@ -111,3 +111,13 @@ def test_rotvec_near_pi_and_zero():
     assert np.allclose(iiwa.rotvec_from_matrix(rot_z(30.0)), [0, 0, np.radians(30)])
     v = iiwa.rotvec_from_matrix(rot_x(179.99))
     assert np.isclose(np.linalg.norm(v), np.radians(179.99), atol=1e-6)
+
+
+def test_solve_is_numpys_solve_bit_for_bit():
+    """iiwa.solve skips np.linalg.solve's checks, not its arithmetic: the same LAPACK kernel."""
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        J = rng.normal(size=(6, 7))
+        A = J @ J.T + 1e-4 * np.eye(6)
+        for b in (rng.normal(size=6), rng.normal(size=(6, 7))):
+            assert iiwa.solve(A, b).tobytes() == np.linalg.solve(A, b).tobytes()
