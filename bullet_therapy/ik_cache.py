@@ -1,25 +1,27 @@
-"""Deterministic inverse kinematics kept on disk between processes.
+"""Deterministic inverse kinematics kept on disk between processes (the shell's store).
 
 Two answers cost most of a trial's start-up (about 1 s of numpy IK): the start pose's IK
 restarts (`reachability.ik_restarts`) and the joint path a task's path is followed along
 (`reachability.check_path`). Both are pure functions of their arguments and of the code and
 model that compute them, and every trial, every ``--jobs`` worker and every repetition of a
-study asks them again. This module keeps them in files.
+study asks them again. The core remembers them within a process (`reachability.remembered`,
+keyed by every argument's exact bits); `DISK` keeps them in files for the next process.
 
-**The key** is a SHA-256 of every argument, each float by its exact bits (so that any
-change to the robot's placement, the brace's mounting, the arm's length, the GH centre, the
-task's path or its limits, the side, a seed or a tolerance gives another key), and of a
-fingerprint of what computes the answer: the source of ``iiwa.py`` (the robot's model and
-its IK), ``reachability.py`` (the restarts, the path following), ``shoulder.py`` (the
+**The key** is the core's (`reachability.answer_key`: a SHA-256 of the kind of answer and of
+every argument, each float by its exact bits, so that any change to the robot's placement,
+the brace's mounting, the arm's length, the GH centre, the task's path or its limits, the
+side, a seed or a tolerance gives another key) hashed again with a fingerprint of what
+computes the answer: the source of ``iiwa.py`` (the robot's model and its IK),
+``reachability.py`` (the restarts, the path following), ``shoulder.py`` (the
 shoulder-to-flange mapping) and this file, numpy's version and the machine's architecture.
-A changed line of any of them gives new keys: an answer is never read for a question it
-was not computed for.
+A changed line of any of them gives new file names: an answer is never read for a question
+it was not computed for.
 
 **The value** is the computed float64 arrays, written and read exactly (``.npy`` in an
 ``.npz``), so that a trial run from the cache is bit for bit the trial run without it (a
 test checks this).
 
-**Where**: ``$BULLET_THERAPY_CACHE`` (a folder; ``off`` turns the cache off), else
+**Where**: ``$BULLET_THERAPY_CACHE`` (a folder; ``off`` turns the disk off), else
 ``$XDG_CACHE_HOME/bullet_therapy``, else ``~/.cache/bullet_therapy``. Caching only saves
 time: an entry that is missing, unreadable or corrupt is computed again (and rewritten), and
 a folder that cannot be written is not used, silently. Entries are small (a few kB); nothing
@@ -41,12 +43,6 @@ ENV = "BULLET_THERAPY_CACHE"
 #: Files whose source decides the cached answers (see the module docstring).
 SOURCES = ("iiwa.py", "reachability.py", "shoulder.py", "ik_cache.py")
 
-#: Per-process counts, for the tests and the benchmarks: {kind: [hits, misses]} (a hit in
-#: this process's memory or on disk; a miss was computed).
-COUNTS: dict = {}
-#: This process's own answers (a study's trials ask the same questions again): name -> arrays.
-_MEMORY: dict = {}
-_MEMORY_MAX = 64
 _FINGERPRINT = None
 
 
@@ -78,46 +74,6 @@ def fingerprint():
     return _FINGERPRINT
 
 
-def _canon(v, h):
-    """Feed ``v`` to hash ``h`` unambiguously: type tags, exact float bits, array shapes."""
-    if v is None:
-        h.update(b"N")
-    elif isinstance(v, (bool, np.bool_)):
-        h.update(b"b1" if v else b"b0")
-    elif isinstance(v, (int, np.integer)):
-        h.update(b"i" + str(int(v)).encode() + b";")
-    elif isinstance(v, (float, np.floating)):
-        h.update(b"f" + float(v).hex().encode() + b";")
-    elif isinstance(v, str):
-        b = v.encode()
-        h.update(b"s" + str(len(b)).encode() + b":" + b)
-    elif isinstance(v, np.ndarray):
-        a = np.ascontiguousarray(v, dtype=float)
-        h.update(b"a" + repr(a.shape).encode() + a.tobytes())
-    elif isinstance(v, (tuple, list)):
-        h.update(b"(" + str(len(v)).encode() + b":")
-        for x in v:
-            _canon(x, h)
-        h.update(b")")
-    elif isinstance(v, dict):
-        h.update(b"{" + str(len(v)).encode() + b":")
-        for k in sorted(v):
-            _canon(str(k), h)
-            _canon(v[k], h)
-        h.update(b"}")
-    else:
-        raise TypeError(f"ik_cache: cannot key a {type(v).__name__}")
-
-
-def key(kind, fields):
-    """The entry name for ``kind`` and its arguments ``fields`` (a dict)."""
-    h = hashlib.sha256()
-    _canon(kind, h)
-    _canon(fields, h)
-    _canon(fingerprint(), h)
-    return f"{kind}-{h.hexdigest()[:40]}"
-
-
 def _read(path):
     try:
         with np.load(path, allow_pickle=False) as z:
@@ -138,31 +94,26 @@ def _write(directory, name, arrays):
         pass
 
 
-def clear_memory():
-    """Forget this process's answers (the disk entries stay): the next question reads the
-    disk or computes."""
-    _MEMORY.clear()
+class DiskStore:
+    """The cache folder as the core's store (`reachability.remembered`): ``load`` an answer
+    or None, ``save`` one; the folder is looked up at every call (the environment decides)."""
+
+    def _path(self, kind, key):
+        directory = cache_dir()
+        if directory is None:
+            return None
+        name = hashlib.sha256(f"{key} {fingerprint()}".encode()).hexdigest()[:40]
+        return directory / f"{kind}-{name}.npz"
+
+    def load(self, kind, key):
+        path = self._path(kind, key)
+        return None if path is None else _read(path)
+
+    def save(self, kind, key, arrays):
+        path = self._path(kind, key)
+        if path is not None:
+            _write(path.parent, path.stem, arrays)
 
 
-def cached(kind, fields, compute):
-    """The arrays ``compute()`` returns (a dict of name -> ndarray), from this process's
-    memory or the cache folder when an entry for ``kind`` and ``fields`` exists, else
-    computed and stored. The caller gets its own copies. An exception from ``compute``
-    passes through and nothing is stored."""
-    counts = COUNTS.setdefault(kind, [0, 0])
-    name = key(kind, fields)
-    found = _MEMORY.get(name)
-    directory = cache_dir()
-    if found is None and directory is not None:
-        found = _read(directory / f"{name}.npz")
-    if found is not None:
-        counts[0] += 1
-    else:
-        counts[1] += 1
-        found = {k: np.array(v) for k, v in compute().items()}
-        if directory is not None:
-            _write(directory, name, found)
-    if len(_MEMORY) >= _MEMORY_MAX:
-        _MEMORY.clear()
-    _MEMORY[name] = found
-    return {k: v.copy() for k, v in found.items()}
+#: The store the world uses.
+DISK = DiskStore()

@@ -15,12 +15,13 @@ beside the chair).
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, replace
 from functools import cached_property
 
 import numpy as np
 
-from . import ik_cache, iiwa
+from . import iiwa
 from .shoulder import BraceTie, UPPER_ARM_M, check_state, elbow_pose
 from .errors import BadInput
 
@@ -120,11 +121,89 @@ def _seeds(rng, n):
     return base + rand
 
 
-def ik_restarts(p, R, seed=0, restarts=24):
+#: This process's deterministic answers (`remembered`): key -> arrays; and per kind of answer
+#: [hits, misses] (a hit in memory or in the store; a miss was computed), for the tests and
+#: the benchmarks.
+_MEMORY: dict = {}
+_MEMORY_MAX = 64
+COUNTS: dict = {}
+
+
+def _canon(v, h):
+    """Feed ``v`` to hash ``h`` unambiguously: type tags, exact float bits, array shapes."""
+    if v is None:
+        h.update(b"N")
+    elif isinstance(v, (bool, np.bool_)):
+        h.update(b"b1" if v else b"b0")
+    elif isinstance(v, (int, np.integer)):
+        h.update(b"i" + str(int(v)).encode() + b";")
+    elif isinstance(v, (float, np.floating)):
+        h.update(b"f" + float(v).hex().encode() + b";")
+    elif isinstance(v, str):
+        b = v.encode()
+        h.update(b"s" + str(len(b)).encode() + b":" + b)
+    elif isinstance(v, np.ndarray):
+        a = np.ascontiguousarray(v, dtype=float)
+        h.update(b"a" + repr(a.shape).encode() + a.tobytes())
+    elif isinstance(v, (tuple, list)):
+        h.update(b"(" + str(len(v)).encode() + b":")
+        for x in v:
+            _canon(x, h)
+        h.update(b")")
+    elif isinstance(v, dict):
+        h.update(b"{" + str(len(v)).encode() + b":")
+        for k in sorted(v):
+            _canon(str(k), h)
+            _canon(v[k], h)
+        h.update(b"}")
+    else:
+        raise TypeError(f"answer_key: cannot key a {type(v).__name__}")
+
+
+def answer_key(kind, fields):
+    """The key of a deterministic answer: SHA-256 (hex) of its kind and of its arguments
+    ``fields`` (a dict), every float by its exact bits."""
+    h = hashlib.sha256()
+    _canon(kind, h)
+    _canon(fields, h)
+    return h.hexdigest()
+
+
+def clear_memory():
+    """Forget this process's answers (a store's stay): the next question asks the store or
+    computes."""
+    _MEMORY.clear()
+
+
+def remembered(kind, fields, compute, store=None):
+    """The arrays ``compute()`` returns (a dict of name -> ndarray) for the question ``kind``,
+    ``fields``: from this process's memory, else from ``store`` (``load(kind, key)`` /
+    ``save(kind, key, arrays)``: the shell's `bullet_therapy.ik_cache.DISK`), else computed
+    (and kept in both). The caller gets its own copies. An exception from ``compute`` passes
+    through and nothing is kept."""
+    counts = COUNTS.setdefault(kind, [0, 0])
+    key = answer_key(kind, fields)
+    found = _MEMORY.get(key)
+    if found is None and store is not None:
+        found = store.load(kind, key)
+    if found is not None:
+        counts[0] += 1
+    else:
+        counts[1] += 1
+        found = {k: np.array(v) for k, v in compute().items()}
+        if store is not None:
+            store.save(kind, key, found)
+    if len(_MEMORY) >= _MEMORY_MAX:
+        _MEMORY.clear()
+    _MEMORY[key] = found
+    return {k: v.copy() for k, v in found.items()}
+
+
+def ik_restarts(p, R, seed=0, restarts=24, store=None):
     """The distinct IK solutions (more than 10 deg apart) of flange pose ``(p, R)`` from
     ``restarts`` starting postures (`_seeds`, drawn with ``seed``), each settled in the null
     space away from the joint limits: a list of ``(q, margin_deg)``, best margin first.
-    Deterministic in its arguments, about 0.5 s: kept on disk (`bullet_therapy.ik_cache`)."""
+    Deterministic in its arguments (about 0.2 s): `remembered`, in ``store`` too."""
     def compute():
         rng = np.random.default_rng(seed)
         found = []
@@ -140,8 +219,8 @@ def ik_restarts(p, R, seed=0, restarts=24):
         return {"q": np.array([q for q, _ in found]).reshape(len(found), 7),
                 "margin_deg": np.array([m for _, m in found], dtype=float)}
 
-    got = ik_cache.cached("ik_restarts", {"p": np.asarray(p, dtype=float), "R": np.asarray(R, dtype=float),
-                                          "seed": int(seed), "restarts": int(restarts), "tol": IK_TOL}, compute)
+    got = remembered("ik_restarts", {"p": np.asarray(p, dtype=float), "R": np.asarray(R, dtype=float),
+                                     "seed": int(seed), "restarts": int(restarts), "tol": IK_TOL}, compute, store)
     return [(q, float(m)) for q, m in zip(got["q"], got["margin_deg"])]
 
 
@@ -200,12 +279,12 @@ def _follow(dense, q0, side, placement, tie, upper_arm_m):
 
 
 def check_path(path_deg, side="left", placement=None, tie=BraceTie(), upper_arm_m=UPPER_ARM_M,
-               margin_deg=MARGIN_DEG, q_start=None, max_step_deg=1.0, candidates=8):
+               margin_deg=MARGIN_DEG, q_start=None, max_step_deg=1.0, candidates=8, store=None):
     """Check that the robot can follow a whole shoulder-space path, before anything moves.
 
-    Kept on disk (`bullet_therapy.ik_cache`): every trial and every repetition of a study
-    asks the same question (about 1 s of IK each time), and the answer depends on the
-    arguments alone.
+    `remembered` (in ``store`` too: the world keeps it on disk, `bullet_therapy.ik_cache`):
+    every trial and every repetition of a study asks the same question (about 0.5 s of IK
+    each time), and the answer depends on the arguments alone.
 
     ``path_deg``: (M, 3) states [AR, PE, SE] (waypoints or a sampled trajectory; the path
     between consecutive states is checked every ``max_step_deg``). The IK is followed along
@@ -221,8 +300,8 @@ def check_path(path_deg, side="left", placement=None, tie=BraceTie(), upper_arm_
               "mount_deg": tie.mount_deg, "offset_m": tuple(tie.offset_m), "upper_arm_m": upper_arm_m,
               "margin_deg": margin_deg, "q_start": None if q_start is None else np.asarray(q_start, dtype=float),
               "max_step_deg": max_step_deg, "candidates": int(candidates)}
-    return ik_cache.cached("check_path", fields, lambda: {"q": _check_path(
-        a, side, pl, tie, upper_arm_m, margin_deg, q_start, max_step_deg, candidates)})["q"]
+    return remembered("check_path", fields, lambda: {"q": _check_path(
+        a, side, pl, tie, upper_arm_m, margin_deg, q_start, max_step_deg, candidates)}, store)["q"]
 
 
 def _check_path(path_deg, side, placement, tie, upper_arm_m, margin_deg, q_start, max_step_deg,

@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 
 from . import iiwa
+from .ik_cache import DISK
 from .impedance import (arm_support_wrench, damping_from_ratio, damping_unit_mass, stiffness,
                         task_inertia, velocity_limit_torque)
 from .gh_calibration import (AMPLITUDE_DEG, CALIBRATION_SPEED_DEG_S, MIN_AMPLITUDE_DEG, CalibrationError,
@@ -598,7 +599,7 @@ class TherapyWorld:
         if q_seed is None and self._q_path_start is not None:
             q_seed = self._q_path_start
         if q_seed is None and nominal_first:
-            found = ik_restarts(*self.reference_flange_pose(alpha), seed=self.seed)
+            found = ik_restarts(*self.reference_flange_pose(alpha), seed=self.seed, store=DISK)
             q_seed = found[0][0] if found else None
         p_f, R_f = self._true_flange_pose(alpha)
         if q_seed is not None:
@@ -607,7 +608,7 @@ class TherapyWorld:
                 return q
         rng_best = None
         for k in range(3):
-            sols = ik_restarts(p_f, R_f, seed=self.seed + k)
+            sols = ik_restarts(p_f, R_f, seed=self.seed + k, store=DISK)
             if sols:
                 rng_best = sols[0][0]
                 break
@@ -931,7 +932,7 @@ class TherapyWorld:
         Raises UnreachableError (a ValueError) naming the first unreachable state. Returns
         the joint path (K, 7) rad; its start is used by the next :meth:`settle`."""
         qs = _check_path(alpha_path_deg, self.side, self.placement, self.tie, self.L,
-                         margin_deg=margin_deg)
+                         margin_deg=margin_deg, store=DISK)
         dense, _ = densify(np.atleast_2d(np.asarray(alpha_path_deg, dtype=float)))
         self._q_path_start = qs[0]
         self._path = (dense, qs)

@@ -1,6 +1,7 @@
-"""The start-up IK cache (`bullet_therapy.ik_cache`): every field an answer depends on is in its
-key (changing it misses), a corrupt or unwritable cache only costs time, and a trial run from
-a warm cache is bit for bit the trial run without one."""
+"""Deterministic IK remembered (`reachability.remembered`) and kept on disk (`bullet_therapy.ik_cache`):
+every field an answer depends on is in its key (changing it misses), a corrupt or unwritable
+cache only costs time, and a trial run from a warm cache is bit for bit the trial run without
+one."""
 
 import dataclasses
 import json
@@ -8,7 +9,8 @@ import json
 import numpy as np
 import pytest
 
-from bullet_therapy import ik_cache
+from bullet_therapy import ik_cache, reachability
+from bullet_therapy.ik_cache import DISK
 from bullet_therapy.reachability import Placement, check_path
 from bullet_therapy.shoulder import BraceTie
 
@@ -22,25 +24,26 @@ def cache(tmp_path, monkeypatch):
     """An empty cache folder of this test's own, nothing in this process's memory."""
     d = tmp_path / "cache"
     monkeypatch.setenv(ik_cache.ENV, str(d))
-    ik_cache.clear_memory()
-    ik_cache.COUNTS.clear()
+    reachability.clear_memory()
+    reachability.COUNTS.clear()
     yield d
-    ik_cache.clear_memory()
+    reachability.clear_memory()
 
 
 def counts(kind):
-    return tuple(ik_cache.COUNTS.get(kind, [0, 0]))
+    return tuple(reachability.COUNTS.get(kind, [0, 0]))
 
 
 def ask(**changes):
+    """check_path with the world's store, the disk."""
     args = dict(BASE, **changes)
-    return check_path(args.pop("path_deg"), **args)
+    return check_path(args.pop("path_deg"), store=DISK, **args)
 
 
 def test_the_second_question_is_read_from_disk_and_is_the_same_answer(cache):
     first = ask()
     assert counts("check_path") == (0, 1) and len(list(cache.glob("check_path-*.npz"))) == 1
-    ik_cache.clear_memory()           # a new process: only the disk knows
+    reachability.clear_memory()           # a new process: only the disk knows
     again = ask()
     assert counts("check_path") == (1, 1)
     assert again.tobytes() == first.tobytes()
@@ -98,9 +101,15 @@ def test_a_changed_robot_model_or_ik_misses(cache, monkeypatch):
     monkeypatch.setattr(ik_cache, "_source", edited)
     monkeypatch.setattr(ik_cache, "_FINGERPRINT", None)
     assert edited("iiwa.py") != real("iiwa.py")       # the edit hit the joint limits
+    reachability.clear_memory()                       # the edited code runs in a new process
     before = counts("check_path")
     ask()
     assert counts("check_path") == (before[0], before[1] + 1)
+    monkeypatch.setattr(ik_cache, "_source", real)    # and the unedited code finds its own again
+    monkeypatch.setattr(ik_cache, "_FINGERPRINT", None)
+    reachability.clear_memory()
+    ask()
+    assert counts("check_path") == (before[0] + 1, before[1] + 1)
 
 
 def test_the_start_pose_is_solved_once_and_follows_the_true_arm(cache):
@@ -145,16 +154,16 @@ def test_a_corrupt_entry_is_computed_again_and_an_unwritable_folder_is_not_used(
     first = ask()
     (entry,) = cache.glob("check_path-*.npz")
     entry.write_bytes(b"not an npz")
-    ik_cache.clear_memory()
+    reachability.clear_memory()
     assert ask().tobytes() == first.tobytes()
     assert counts("check_path") == (0, 2)
     blocker = tmp_path / "a_file"
     blocker.write_text("x")
     monkeypatch.setenv(ik_cache.ENV, str(blocker / "cache"))     # below a file: cannot be made
-    ik_cache.clear_memory()
+    reachability.clear_memory()
     assert ask().tobytes() == first.tobytes()
     monkeypatch.setenv(ik_cache.ENV, "off")
-    ik_cache.clear_memory()
+    reachability.clear_memory()
     assert ik_cache.cache_dir() is None and ask().tobytes() == first.tobytes()
 
 
@@ -180,10 +189,10 @@ def test_a_trial_from_a_warm_cache_is_bit_for_bit_the_uncached_trial(cache, tmp_
     uncached = _trial_arrays(tmp_path / "off", task)
     assert counts("ik_restarts")[0] == 0 and counts("check_path")[0] == 0
     monkeypatch.setenv(ik_cache.ENV, str(cache))
-    ik_cache.clear_memory()
+    reachability.clear_memory()
     _trial_arrays(tmp_path / "cold", task)                    # fills the folder
-    ik_cache.clear_memory()
-    ik_cache.COUNTS.clear()
+    reachability.clear_memory()
+    reachability.COUNTS.clear()
     warm = _trial_arrays(tmp_path / "warm", task)
     assert counts("ik_restarts") == (1, 0) and counts("check_path") == (1, 0)   # nothing solved
     assert sorted(warm) == sorted(uncached)
