@@ -18,8 +18,9 @@ same task file, same file content); a missing trial is run, a broken or foreign 
 renamed aside (``<name>.broken``, ``.broken-2``, ...) and the trial redone. A study folder
 made with another ``--seed``, ``--side`` or participant model is refused (exit 2).
 
-``--jobs J`` runs participants in J processes (multiprocessing, spawn start method: each
-process builds its own PyBullet worlds).
+``--jobs J`` runs the trials in J processes (multiprocessing, spawn start method: each
+process builds its own PyBullet worlds), handing out one trial at a time in the plan's order,
+so that no process waits while another has trials left.
 
 Simulated patients (``--patients N``, with or without ``--participants``): N patients drawn
 by `patient.COHORT` ``.patients(N, seed, points of the study's tasks' paths)`` (fields,
@@ -432,9 +433,10 @@ def _worker_init(q):
     _WORKER_QUEUE = q
 
 
-def _worker_participant(specs, job):
-    """Process-pool entry point: one participant. Each report goes through the shared queue
-    as it happens (progress, manifest) and all of them come back as the result too."""
+def _worker_trials(specs, job):
+    """Process-pool entry point: trials (one, as `_run_pool` hands them out). Each report goes
+    through the shared queue as it happens (progress, manifest) and all of them come back as
+    the result too."""
     def report(kind, payload):
         try:
             _WORKER_QUEUE.put((kind, payload))
@@ -444,7 +446,10 @@ def _worker_participant(specs, job):
 
 
 def _run_pool(by_participant, job, jobs, handle, failures):
-    """Participants in ``jobs`` spawned processes; ``handle`` sees every report once."""
+    """Trials in ``jobs`` spawned processes, one trial a unit of work, in the plan's order;
+    ``handle`` sees every report once. (Trials are independent: each has its own seed and
+    file. Handing out whole participants left a worker idle for up to a participant's trials:
+    3 participants on 2 processes scaled 1.5x at best.)"""
     ctx = mp.get_context("spawn")
     q = ctx.Queue()
     seen = set()
@@ -463,10 +468,11 @@ def _run_pool(by_participant, job, jobs, handle, failures):
                 return
             once(kind, payload)
 
-    ex = cf.ProcessPoolExecutor(max_workers=min(jobs, len(by_participant)), mp_context=ctx,
+    units = [[spec] for specs in by_participant.values() for spec in specs]
+    ex = cf.ProcessPoolExecutor(max_workers=min(jobs, len(units)), mp_context=ctx,
                                 initializer=_worker_init, initargs=(q,))
     try:
-        remaining = {ex.submit(_worker_participant, specs, job) for specs in by_participant.values()}
+        remaining = {ex.submit(_worker_trials, unit, job) for unit in units}
         while remaining:
             finished, remaining = cf.wait(remaining, timeout=0.25)
             drain()
@@ -670,7 +676,7 @@ def run_study(args, stream=None):
             _write_json_atomic(out / MANIFEST_NAME, manifest)
 
     if by_participant:
-        if jobs == 1 or len(by_participant) == 1:
+        if jobs == 1 or len(pending) == 1:
             for specs in by_participant.values():
                 _run_participant(specs, job, handle)
                 if failures["bad_input"] or failures["error"]:

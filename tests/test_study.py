@@ -161,3 +161,31 @@ def test_trial_seeds_are_deterministic_and_distinct():
     assert trial_seed(0, 1, "A", 1) != trial_seed(1, 1, "A", 1)
     assert all(0 <= s < 2 ** 32 for s in seeds)
     assert [s.participant for s in plan_study(120, 1, tasks[:1], 0)][-1] == "120"
+
+
+def test_trials_handed_out_one_at_a_time_give_the_files_of_one_process(tmp_path):
+    """--jobs 2 hands out single trials (a participant's trials may run side by side): three
+    participants give the very arrays --jobs 1 gives, file by file, and the same manifest
+    entries (only times differ)."""
+    import json
+
+    task = tmp_path / "tiny.json"
+    task.write_text(json.dumps({"name": "tiny", "start_deg": [0, 40, 90], "speed_deg_s": 6.0,
+                                "waypoints_deg": [[0, 40, 90], [0, 46, 90]],
+                                "clouds": [{"center_deg": [0, 43, 90], "intensity": 0.8}]}))
+    outs = {}
+    for jobs in (1, 2):
+        outs[jobs] = tmp_path / f"j{jobs}"
+        r = bullet_therapy("study", "--participants", "3", "--repetitions", "2", "--tasks", str(task),
+                           "--out", str(outs[jobs]), "--seed", "3", "--jobs", str(jobs), "--audio", "none")
+        assert r.returncode == 0, r.stderr[-1000:]
+    files = sorted(p.relative_to(outs[1]).as_posix() for p in outs[1].rglob("*.npz"))
+    assert len(files) == 9 and files == sorted(p.relative_to(outs[2]).as_posix() for p in outs[2].rglob("*.npz"))
+    for rel in files:
+        a, b = read_session(outs[1] / rel), read_session(outs[2] / rel)
+        for k in a.arrays:
+            assert np.asarray(a.arrays[k]).tobytes() == np.asarray(b.arrays[k]).tobytes(), (rel, k)
+    m1, m2 = read_manifest(outs[1])["trials"], read_manifest(outs[2])["trials"]
+    timeless = ("finished_at", "wall_s", "sha256")   # the file's bytes hold its start time
+    assert {k: {f: v for f, v in e.items() if f not in timeless} for k, e in m1.items()} == \
+        {k: {f: v for f, v in e.items() if f not in timeless} for k, e in m2.items()}
