@@ -84,8 +84,9 @@ def _rot(axis_id, c, s):
     return np.array([[c, 0.0, -s], [0.0, 1.0, 0.0], [s, 0.0, c]])
 
 
-def _frames_scalar(q):
-    """Scalar-Python FK (faster than small numpy matmuls): list of (p, x, y, z) tuples."""
+def _frames_scalar(q, every=True):
+    """Scalar-Python FK (faster than small numpy matmuls): list of (p, x, y, z) tuples, of
+    every link or (``every`` false) of the flange only."""
     x0, x1, x2 = 1.0, 0.0, 0.0
     y0, y1, y2 = 0.0, 1.0, 0.0
     z0, z1, z2 = 0.0, 0.0, 1.0
@@ -110,7 +111,8 @@ def _frames_scalar(q):
         else:
             x0, x1, x2, z0, z1, z2 = (c * x0 + s * z0, c * x1 + s * z1, c * x2 + s * z2,
                                       c * z0 - s * x0, c * z1 - s * x1, c * z2 - s * x2)
-        out.append((p0, p1, p2, x0, x1, x2, y0, y1, y2, z0, z1, z2))
+        if every:
+            out.append((p0, p1, p2, x0, x1, x2, y0, y1, y2, z0, z1, z2))
     d = _OFFSET_Z[7]
     out.append((p0 + z0 * d, p1 + z1 * d, p2 + z2 * d, x0, x1, x2, y0, y1, y2, z0, z1, z2))
     return out
@@ -133,7 +135,7 @@ def fk_frames(q):
 
 def fk(q):
     """Flange pose ``(p (3,), R (3, 3))`` in the robot base frame for joint angles q (rad)."""
-    f = _frames_scalar(q)[7]
+    f = _frames_scalar(q, every=False)[0]
     return np.array(f[:3]), np.array(f[3:]).reshape(3, 3).T
 
 

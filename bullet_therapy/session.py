@@ -28,7 +28,7 @@ from .safety import DiscomfortHold, InputWatchdog, LimitMonitor, Limits
 from .metrics import (SUPPORT_THRESHOLD, familiarisation_summary, intensity_score, map_score,
                       map_score_layer, recovery_error, recovery_region)
 from .reachability import UnreachableError
-from .tasks import trilinear
+from .tasks import GridLookup
 
 PHYSICS_DT = 0.001
 #: The reference is tabulated on the 1 ms grid over this much of the path (48 MB at most).
@@ -132,6 +132,7 @@ class TrialLoop:
         self.n_total = int(math.floor(self.duration_s / cfg.t_s + 1e-9)) + 1   # at full speed
         self.map = DiscomfortMap(cfg.resolution_deg, cfg.widths_deg)
         self.reference = task.reference_map(cfg.resolution_deg, cfg.widths_deg)
+        self._reference_at = GridLookup(self.reference.values, self.reference.axes)   # i_ref(alpha)
         self.beeps = BeepScheduler()
         self._beeping = getattr(source, "patient", None) is None
         self.events = []
@@ -284,8 +285,7 @@ class TrialLoop:
         alpha_true = self.world.ground_truth()
         fam = self.task.familiarisation
         if fam is None:
-            i_ref = i_beep = (float(trilinear(self.reference.values, self.reference.axes, alpha_hat))
-                              if self.task.has_reference else math.nan)
+            i_ref = i_beep = (self._reference_at(alpha_hat.tolist()) if self.task.has_reference else math.nan)
         else:
             # Familiarisation: a played level, or (exploring) the participant's own last press,
             # so that they hear the beep rate their press corresponds to.

@@ -445,20 +445,39 @@ def trilinear(values, axes, points):
 def _trilinear_point(values, axes, point):
     """`trilinear` for one point in plain Python floats: the session loop's 100 Hz lookup,
     where numpy's per-call overhead on 1-element arrays would cost ten times the work."""
-    idx, frac = [], []
-    for x, ax in zip(point, axes):
-        n = len(ax)
-        u = min(max((x - float(ax[0])) / float(ax[1] - ax[0]), 0.0), n - 1.0)
-        i = min(int(u), n - 2)
-        idx.append(i)
-        frac.append(u - i)
-    (i, j, k), (fx, fy, fz) = idx, frac
-    c = values[i:i + 2, j:j + 2, k:k + 2].tolist()
-    c00 = c[0][0][0] * (1 - fz) + c[0][0][1] * fz
-    c01 = c[0][1][0] * (1 - fz) + c[0][1][1] * fz
-    c10 = c[1][0][0] * (1 - fz) + c[1][0][1] * fz
-    c11 = c[1][1][0] * (1 - fz) + c[1][1][1] * fz
-    return (c00 * (1 - fy) + c01 * fy) * (1 - fx) + (c10 * (1 - fy) + c11 * fy) * fx
+    return GridLookup(values, axes)(point)
+
+
+class GridLookup:
+    """`trilinear` of one grid at one point after another (``lookup(point) -> float``), in
+    plain floats, the grid's axes read once: the session loop's 100 Hz reference lookup. The
+    same numbers as `trilinear` (the same operations in the same order)."""
+
+    def __init__(self, values, axes):
+        self._flat = np.ascontiguousarray(values).ravel()
+        self._axes = [(float(ax[0]), float(ax[1] - ax[0]), len(ax)) for ax in axes]
+        n1, n2 = self._axes[1][2], self._axes[2][2]
+        self._strides = (n1 * n2, n2)
+
+    def __call__(self, point):
+        idx, frac = [], []
+        for x, (a0, h, n) in zip(point, self._axes):
+            u = min(max((x - a0) / h, 0.0), n - 1.0)
+            i = min(int(u), n - 2)
+            idx.append(i)
+            frac.append(u - i)
+        (i, j, k), (fx, fy, fz) = idx, frac
+        s0, s1 = self._strides
+        b = i * s0 + j * s1 + k
+        v = self._flat.item
+        c000, c001, c010, c011 = v(b), v(b + 1), v(b + s1), v(b + s1 + 1)
+        b += s0
+        c100, c101, c110, c111 = v(b), v(b + 1), v(b + s1), v(b + s1 + 1)
+        c00 = c000 * (1 - fz) + c001 * fz
+        c01 = c010 * (1 - fz) + c011 * fz
+        c10 = c100 * (1 - fz) + c101 * fz
+        c11 = c110 * (1 - fz) + c111 * fz
+        return (c00 * (1 - fy) + c01 * fy) * (1 - fx) + (c10 * (1 - fy) + c11 * fy) * fx
 
 
 _ROM_TERM = re.compile(r"^\s*(AR|PE|SE)\s*(<=|>=)\s*([-+]?\d+(?:\.\d*)?)\s*$")

@@ -770,6 +770,7 @@ class TherapyWorld:
         p_f = np.array(ls[4])
         R_f = np.array(p.getMatrixFromQuaternion(ls[5])).reshape(3, 3)
         self._J = J
+        self._Jv = J[:3]          # the flange's linear velocity is J_v qd (safety_readings)
         JT = J.T
         # N = I - J^T J^{+T} with J^+ = J^T (J J^T)^-1 (full row rank; slightly damped)
         N = _EYE7 - JT @ iiwa.solve(J @ JT + _DAMP6, J)
@@ -1253,8 +1254,7 @@ class TherapyWorld:
         and the person's joint states are all finite (a runaway simulation is not)."""
         # The flange's linear velocity is J_v qd with the Jacobian of the last slow update
         # (at most 40 ms old): the speed limit needs no extra simulator query.
-        qd = self._qd_last
-        v = self._J[:3].dot(qd)
+        v = self._Jv.dot(self._qd_last)
         speed = math.sqrt(float(v.dot(v)))
         f = p.getConstraintState(self.constraint, physicsClientId=self.cid)
         force = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
@@ -1268,9 +1268,8 @@ class TherapyWorld:
 
     def ground_truth(self):
         """The simulated arm's joint values [AR, PE, SE] deg (the true shoulder state)."""
-        hst = p.getJointStates(self.body, self._hj, physicsClientId=self.cid)
-        pe, se, ar = (math.degrees(s[0]) for s in hst)
-        return np.array([ar, pe, se])
+        st = p.getJointStates(self.body, self._hj, physicsClientId=self.cid)   # PE, SE, AR
+        return np.array([math.degrees(st[2][0]), math.degrees(st[0][0]), math.degrees(st[1][0])])
 
     def brace_error(self):
         """How far the brace constraint is from rigid: (position mm, angle deg) between the
