@@ -1,6 +1,6 @@
 """How close a headless trial comes to PyBullet's own ceiling: whole process, start-up and steady state.
 
-    python bench/bench_ceiling.py [--task A] [--repeats 5] [--no-cache-run]
+    python bench/bench_ceiling.py [--task A] [--repeats 9]
 
 The *bare process* is the least any program can do for the same physics: import PyBullet,
 load the same robot, the same person and the same brace constraint with the same solver
@@ -10,7 +10,8 @@ step). It computes no control law: it sends the start pose's gravity torques eac
 (so its robot sinks to its joint limits; its physics costs about what the trial's does:
 PyBullet's step is about 20 us in both, measured in-process with ``TherapyWorld(profile=True)``).
 
-Measured side by side, alternating, ``--repeats`` times each (medians, with min-max):
+Measured side by side, alternating, ``--repeats`` times each (medians, with min-max, and
+the median ratio of each trial run to the bare run just before it):
 
 - **whole process**: the wall time of ``bullet-therapy trial --headless --task A`` against the
   bare process, from before the process is started to its exit;
@@ -180,7 +181,7 @@ def main(argv=None):
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--task", default="A")
-    ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--repeats", type=int, default=9)
     ap.add_argument("--bare", nargs=2, metavar=("N", "SETUP"), help=argparse.SUPPRESS)
     ap.add_argument("--marks", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--trial-child", nargs=argparse.REMAINDER, help=argparse.SUPPRESS)
@@ -240,9 +241,20 @@ def main(argv=None):
           f"per step {_fmt(rows['bare_step'], 'us', 1e6, 1)}")
     for key, label in (("warm", "trial, start-up cache warm"), ("cold", "trial, start-up cache cold")):
         w, s, t = _median(rows[key]), _median(rows[f"{key}_start"]), _median(rows[f"{key}_step"])
-        print(f"  {label}: whole {_fmt(rows[key])} = {w / b:.2f}x (target <= 1.5x); "
-              f"start-up {_fmt(rows[f'{key}_start'])} = {s / bs:.2f}x (target <= 3x); "
-              f"per step {_fmt(rows[f'{key}_step'], 'us', 1e6, 1)} = {t / bt:.2f}x (target <= 1.6x)")
+        print(f"  {label}: whole {_fmt(rows[key])} = {w / b:.2f}x; start-up {_fmt(rows[f'{key}_start'])} = "
+              f"{s / bs:.2f}x; per step {_fmt(rows[f'{key}_step'], 'us', 1e6, 1)} = {t / bt:.2f}x")
+    # This machine's speed drifts by 10-20 % from one minute to the next: each trial run is
+    # paired with the bare run just before it, and the ratios' median is the figure.
+    print("  ratios of each trial run to the bare run next to it (median, min-max); targets (issue 16):")
+    for key, label in (("warm", "cache warm"), ("cold", "cache cold")):
+        parts = []
+        for what, suffix, target in (("whole process", "", 1.5), ("start-up", "_start", 3.0),
+                                     ("per step", "_step", 1.6)):
+            ratios = [x / y for x, y in zip(rows[key + suffix], rows["bare" + suffix])]
+            m = _median(ratios)
+            parts.append(f"{what} {m:.2f}x ({min(ratios):.2f}-{max(ratios):.2f}; <= {target:g}x: "
+                         f"{'met' if m <= target else 'not met'})")
+        print(f"    {label}: " + ", ".join(parts))
     return 0
 
 
