@@ -32,6 +32,7 @@ process's.
 
 import json
 import os
+from statistics import median
 import subprocess
 import sys
 import tempfile
@@ -165,14 +166,8 @@ def _run(cmd, env=None):
     return t0, wall
 
 
-def _median(xs):
-    xs = sorted(xs)
-    n = len(xs)
-    return xs[n // 2] if n % 2 else 0.5 * (xs[n // 2 - 1] + xs[n // 2])
-
-
 def _fmt(xs, unit="s", scale=1.0, digits=3):
-    m = _median(xs) * scale
+    m = median(xs) * scale
     return f"{m:.{digits}f} {unit} ({min(xs) * scale:.{digits}f}-{max(xs) * scale:.{digits}f})"
 
 
@@ -235,12 +230,12 @@ def main(argv=None):
             print(f"  repeat {r + 1}/{a.repeats}: bare {rows['bare'][-1]:.2f} s, trial warm {rows['warm'][-1]:.2f} s, "
                   f"cold {rows['cold'][-1]:.2f} s", file=sys.stderr)
 
-    b, bs, bt = _median(rows["bare"]), _median(rows["bare_start"]), _median(rows["bare_step"])
+    b, bs, bt = median(rows["bare"]), median(rows["bare_start"]), median(rows["bare_step"])
     print(f"task {a.task}, {n} physics steps of 1 ms, {a.repeats} runs each, medians (min-max), {os.cpu_count()} cores")
     print(f"  bare PyBullet process: whole {_fmt(rows['bare'])}, start-up {_fmt(rows['bare_start'])}, "
           f"per step {_fmt(rows['bare_step'], 'us', 1e6, 1)}")
     for key, label in (("warm", "trial, start-up cache warm"), ("cold", "trial, start-up cache cold")):
-        w, s, t = _median(rows[key]), _median(rows[f"{key}_start"]), _median(rows[f"{key}_step"])
+        w, s, t = median(rows[key]), median(rows[f"{key}_start"]), median(rows[f"{key}_step"])
         print(f"  {label}: whole {_fmt(rows[key])} = {w / b:.2f}x; start-up {_fmt(rows[f'{key}_start'])} = "
               f"{s / bs:.2f}x; per step {_fmt(rows[f'{key}_step'], 'us', 1e6, 1)} = {t / bt:.2f}x")
     # This machine's speed drifts by 10-20 % from one minute to the next: each trial run is
@@ -251,7 +246,7 @@ def main(argv=None):
         for what, suffix, target in (("whole process", "", 1.5), ("start-up", "_start", 3.0),
                                      ("per step", "_step", 1.6)):
             ratios = [x / y for x, y in zip(rows[key + suffix], rows["bare" + suffix])]
-            m = _median(ratios)
+            m = median(ratios)
             parts.append(f"{what} {m:.2f}x ({min(ratios):.2f}-{max(ratios):.2f}; <= {target:g}x: "
                          f"{'met' if m <= target else 'not met'})")
         print(f"    {label}: " + ", ".join(parts))

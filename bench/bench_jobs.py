@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import os
+from statistics import median
 import subprocess
 import sys
 import tempfile
@@ -41,12 +42,6 @@ def _timed(cmds, env):
             sys.stderr.write(err.decode(errors="replace")[-2000:])
             raise SystemExit(f"bench_jobs: {' '.join(c[2:5])} failed (exit {pr.returncode})")
     return time.perf_counter() - t0
-
-
-def _median(xs):
-    xs = sorted(xs)
-    n = len(xs)
-    return xs[n // 2] if n % 2 else 0.5 * (xs[n // 2 - 1] + xs[n // 2])
 
 
 def main(argv=None):
@@ -91,7 +86,7 @@ def main(argv=None):
             print(f"  repeat {r + 1}/{a.repeats}: --jobs 1 {rows['j1'][-1]:.1f} s, --jobs 2 {rows['j2'][-1]:.1f} s, "
                   f"two trials one after the other {rows['seq'][-1]:.1f} s, side by side {rows['par'][-1]:.1f} s",
                   file=sys.stderr)
-    j1, j2, seq, par = (_median(rows[k]) for k in ("j1", "j2", "seq", "par"))
+    j1, j2, seq, par = (median(rows[k]) for k in ("j1", "j2", "seq", "par"))
     print(f"study {a.participants} x {a.repetitions} x {a.tasks} (+ familiarisation), IK cache "
           f"{'cold' if a.cold else 'warm'}, {a.repeats} runs each, medians, {os.cpu_count()} cores:")
     print(f"  --jobs 1 {j1:.1f} s, --jobs 2 {j2:.1f} s: scaling {j1 / j2:.2f}x (target >= 1.6x)")

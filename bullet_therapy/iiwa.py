@@ -167,21 +167,18 @@ def jacobian(q):
 def rotvec_from_matrix(R):
     """Rotation vector (axis * angle, rad) of a rotation matrix; robust near 0 and pi."""
     R = np.asarray(R, dtype=float)
-    c = (np.trace(R) - 1.0) / 2.0
-    c = min(1.0, max(-1.0, c))
-    angle = math.acos(c)
+    w = _rotvec_fast(R)
+    if w is not None:
+        return np.array(w)
+    # near pi: the axis from the symmetric part
+    angle = math.acos(min(1.0, max(-1.0, (np.trace(R) - 1.0) / 2.0)))
     w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    if angle < 1e-6:
-        return 0.5 * w
-    if angle > math.pi - 1e-4:
-        # axis from the symmetric part
-        B = (R + np.eye(3)) / 2.0
-        k = int(np.argmax(np.diag(B)))
-        axis = B[:, k] / math.sqrt(max(B[k, k], 1e-12))
-        if np.dot(axis, w) < 0:
-            axis = -axis
-        return axis * angle
-    return w * (angle / (2.0 * math.sin(angle)))
+    B = (R + np.eye(3)) / 2.0
+    k = int(np.argmax(np.diag(B)))
+    axis = B[:, k] / math.sqrt(max(B[k, k], 1e-12))
+    if np.dot(axis, w) < 0:
+        axis = -axis
+    return axis * angle
 
 
 def pose_error(p_target, R_target, p, R):
@@ -193,8 +190,9 @@ def pose_error(p_target, R_target, p, R):
 
 
 def _rotvec_fast(R):
-    """`rotvec_from_matrix` of a (3, 3) array away from pi, in plain floats (the same numbers:
-    the same operations in the same order), else None. For the IK's inner loop."""
+    """The rotation vector of a (3, 3) array in plain floats (numpy's per-call overhead on
+    3-vectors would cost more than the work: the IK's inner loop), or None within 1e-4 rad of
+    pi, where `rotvec_from_matrix` takes the axis from the symmetric part."""
     (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = R.tolist()
     c = (r00 + r11 + r22 - 1.0) / 2.0
     c = min(1.0, max(-1.0, c))
