@@ -810,7 +810,6 @@ class TherapyWorld:
             G[:, 19:26] = -DN * N
             self._G = G
             self._fold_reference()
-        if not self._taylor:
             if full:
                 self._human_update()
             return
