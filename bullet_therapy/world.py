@@ -710,7 +710,7 @@ class TherapyWorld:
         self._n_saturated = 0
 
     def _robot_state(self):
-        st = p.getJointStates(self.robot, self._rj, physicsClientId=self.cid)
+        st = self._joint_states()
         return np.array([s[0] for s in st]), np.array([s[1] for s in st])
 
     # ------------------------------------------------------------------ reference mapping
@@ -1107,8 +1107,7 @@ class TherapyWorld:
         in order: the same steps, without a Python call and its look-ups every millisecond
         (the session loop runs its 10 ms sample like this)."""
         c, robot, rj, body, hj = self.cid, self.robot, self._rj, self.body, self._hj
-        get_states, send, simulate, torque = p.getJointStates, p.setJointMotorControlArray, p.stepSimulation, \
-            p.TORQUE_CONTROL
+        send, simulate, torque = p.setJointMotorControlArray, p.stepSimulation, p.TORQUE_CONTROL
         slow_period, human_period, human_phase = self._slow_period, self._human_period, self._human_phase
         vc, lim, neg_lim, taylor = self._vel_check, self._lim, self._neg_lim, self._taylor
         prof = self._prof
@@ -1137,10 +1136,7 @@ class TherapyWorld:
                 t1 = _perf()
                 prof[0] += t1 - t0
             # --- robot: read encoders (and the flange state), impedance law, send torques
-            st = self._st
-            if st is None:      # (not read since the last physics step)
-                st = get_states(robot, rj, physicsClientId=c)
-            q_l, qd_l, _, _ = zip(*st)
+            q_l, qd_l, _, _ = zip(*self._joint_states())
             self._qd_last = qd_l
             if taylor:
                 # ndarray.dot: the same BLAS call as @, with less dispatch
