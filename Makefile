@@ -6,12 +6,16 @@ STAMP   = $(VENV)/.stamp-install
 
 .PHONY: setup run test bench clean
 
-$(STAMP): pyproject.toml
+# Editable (-e): the venv runs this checkout's code, so after `git pull` the `bullet-therapy`
+# command is the new code; only a change of pyproject.toml (new dependencies, entry points) or
+# of this Makefile needs the reinstall. assets/ is found beside the package (world.assets_dir,
+# tasks.py), in a checkout and in an editable install alike.
+$(STAMP): pyproject.toml Makefile
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet ".[test,sounddevice]"
+	$(PY) -m pip install --quiet -e ".[test,sounddevice]"
 	@# simpleaudio has no Linux wheel and needs the ALSA headers; the program works without it.
-	@$(PY) -m pip install --quiet ".[audio]" >/dev/null 2>&1 \
+	@$(PY) -m pip install --quiet -e ".[audio]" >/dev/null 2>&1 \
 	  && echo "audio: simpleaudio installed" \
 	  || echo "audio: simpleaudio not installed (needs libasound2-dev: sudo apt-get install libasound2-dev, then rm .venv/.stamp-install; make setup); sounddevice (needs libportaudio2) or wav/none still work"
 	touch $(STAMP)
