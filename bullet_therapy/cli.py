@@ -207,12 +207,16 @@ def build_parser():
                         "normalised), their combination (max), maximum over AR, per task")
 
     p = sub.add_parser("replay", help="play a recorded trial back in the GUI",
-                       description="Play a recorded trial back: the map growing, the trail, the input.")
+                       description="Play a recorded trial back: the map growing, the trail, the input. "
+                                   "At the end the window stays open (a person is looking at it) until "
+                                   "it is closed (Esc, Ctrl+Q); --close-at-end closes it and returns. "
+                                   "Needs a display: without one it says so (exit 2).")
     p.add_argument("file", metavar="FILE.npz")
     p.add_argument("--speed", type=_positive_float, default=1.0, metavar="X",
                    help="playback speed, 1 = real time (+ and - change it while playing). Default: 1")
     p.add_argument("--close-at-end", action="store_true",
-                   help="close the window when the playback reaches the end (for scripts)")
+                   help="close the window and return (exit 0) when the playback reaches the end, "
+                        "for scripts; without it the window stays open at the end until it is closed")
     p.add_argument("--strain-map", default=None, metavar="FILE",
                    help="a strain map in the partner group's layout, shown (normalised, or combined "
                         "with the map) in place of the reference map")
