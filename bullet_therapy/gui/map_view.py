@@ -17,13 +17,14 @@ from __future__ import annotations
 
 import math
 import tkinter as tk
+import tkinter.font as tkfont
 from dataclasses import dataclass
 
 import numpy as np
 
 from bullet_therapy.shoulder import RANGES_DEG
 
-__all__ = ["hot_lut", "colour_hex", "GridImage", "ppm_bytes", "Axis", "View", "Trail",
+__all__ = ["hot_lut", "colour_hex", "colour_top", "GridImage", "ppm_bytes", "Axis", "View", "Trail",
            "PlotArea", "MapView", "StatePlot", "VIEW_MODES"]
 
 # -- colours --------------------------------------------------------------------------------
@@ -60,6 +61,19 @@ def colour_hex(level):
         return "#808080"
     r, g, b = LUT[int(round(min(max(level, 0.0), 1.0) * 255))]
     return f"#{r:02x}{g:02x}{b:02x}"
+
+
+def colour_top(peak, floor=0.05, step=0.05):
+    """The top of the colour scale for a map whose maximum is ``peak``, so that a faint map
+    (a maximum of 0.25 on a 0-1 scale is nearly black in 'hot') is seen: the peak rounded up
+    to a multiple of ``step`` (the colours of a growing map change now and then, not every
+    frame), never below ``floor`` (an empty map is not stretched into noise), at most 1.
+
+    >>> colour_top(0.25), colour_top(0.251), colour_top(0.0), colour_top(float("nan")), colour_top(0.97)
+    (0.25, 0.3, 0.05, 0.05, 1.0)
+    """
+    peak = float(peak) if peak == peak else 0.0
+    return min(round(math.ceil(max(peak, floor) / step - 1e-9) * step, 10), 1.0)
 
 
 def ppm_bytes(rgb):
@@ -322,9 +336,12 @@ class _AxesCanvas(tk.Canvas):
             _, y = a.px(self.x_axis.lo, v)
             self.create_line(a.x0 - 5, y, a.x0 - 1, y, fill=self.fg, tags="axes")
             self.create_text(a.x0 - 7, y, text=f"{v:g}", anchor="e", fill=self.fg, font=self.font, tags="axes")
-        self.create_text(a.x0 + a.w / 2, y1 + 22, text=self.x_axis.label, anchor="n", fill=self.fg,
-                         font=self.font, tags="axes")
-        self.create_text(a.x0 - 40, a.y0 + a.h / 2, text=self.y_axis.label, angle=90, anchor="s",
+        # each axis label just beyond its tick labels (measured in this font), inside the margin
+        font = tkfont.Font(root=self, font=self.font)
+        self.create_text(a.x0 + a.w / 2, y1 + 9 + font.metrics("linespace"), text=self.x_axis.label, anchor="n",
+                         fill=self.fg, font=self.font, tags="axes")
+        tick_w = max((font.measure(f"{v:g}") for v in self.y_axis.ticks), default=0)
+        self.create_text(a.x0 - 12 - tick_w, a.y0 + a.h / 2, text=self.y_axis.label, angle=90, anchor="s",
                          fill=self.fg, font=self.font, tags="axes")
         self.create_text(a.x0, 4, text=self._title, anchor="nw", fill=self.fg, font=self.title_font,
                          tags=("axes", "title"))
@@ -382,8 +399,11 @@ class MapView(_AxesCanvas):
     `set_trail` redraws the hollow circles when the trail's version changed.
     """
 
+    #: The right margin that a colour bar, its tick labels and its caption need.
+    BAR_MARGIN = 84
+
     def __init__(self, master, title="", colour_bar=True, width=480, height=400, **kw):
-        margins = (52, 26, 78 if colour_bar else 14, 42)
+        margins = (52, 26, self.BAR_MARGIN if colour_bar else 14, 42)
         super().__init__(master, PE_AXIS, SE_AXIS, title=title, margins=margins,
                          width=width, height=height, **kw)
         self.colour_bar = colour_bar
@@ -398,6 +418,7 @@ class MapView(_AxesCanvas):
         self._trail_drawn = None
         self._trail_items = []
         self.image_puts = 0
+        self.top = 1.0                  # the level drawn white (the colour scale is 0 - top)
 
     def layout(self, w, h):
         super().layout(w, h)
@@ -427,20 +448,38 @@ class MapView(_AxesCanvas):
         self._bar_photo.configure(data=ppm_bytes(img), format="PPM")
         self.create_image(x, a.y0, anchor="nw", image=self._bar_photo, tags="axes")
         self.create_rectangle(x - 1, a.y0 - 1, x + bw, a.y0 + bh, outline=self.fg, tags="axes")
+        self._draw_scale()
+
+    def scale_text(self):
+        """What the colour bar says of its range, e.g. ``"discomfort (0 - 0.25)"``."""
+        return f"discomfort (0 - {self.top:g})"
+
+    def _draw_scale(self):
+        """The colour bar's ticks and caption for the scale 0 - ``top``."""
+        self.delete("scale")
+        a = self.area
+        bw, bh = 14, a.h
+        x = a.x0 + a.w + 14
         for k in range(6):
-            v = k / 5
-            y = a.y0 + bh - v * (bh - 1)
-            self.create_line(x + bw, y, x + bw + 4, y, fill=self.fg, tags="axes")
-            self.create_text(x + bw + 6, y, text=f"{v:.1f}", anchor="w", fill=self.fg, font=self.font,
-                             tags="axes")
-        self.create_text(x + bw + 32, a.y0 + bh / 2, text="discomfort (0-1)", angle=90, anchor="n",
-                         fill=self.fg, font=self.font, tags="axes")
+            v = k / 5 * self.top
+            y = a.y0 + bh - k / 5 * (bh - 1)
+            self.create_line(x + bw, y, x + bw + 4, y, fill=self.fg, tags=("axes", "scale"))
+            self.create_text(x + bw + 6, y, text=f"{v:.1f}" if self.top == 1.0 else f"{v:.2f}", anchor="w",
+                             fill=self.fg, font=self.font, tags=("axes", "scale"))
+        self.create_text(x + bw + 38, a.y0 + bh / 2, text=self.scale_text(), angle=90, anchor="n",
+                         fill=self.fg, font=self.font, tags=("axes", "scale", "caption"))
 
     # the image -------------------------------------------------------------------------
-    def show(self, dmap, view):
-        """Draw ``view`` of ``dmap`` if its values changed; True if a new image was put."""
+    def show(self, dmap, view, top=1.0):
+        """Draw ``view`` of ``dmap`` coloured 0 (black) to ``top`` (white; `colour_top`) if its
+        values or the scale changed; True if a new image was put."""
         if self.area is None:
             return False
+        if top != self.top:
+            self.top = float(top)
+            self._last = None
+            if self.colour_bar:
+                self._draw_scale()
         self.set_axes(*view.axes)
         values, xn, yn = view.slice(dmap)
         key = (view.axes, len(xn), len(yn), self.area.w, self.area.h)
@@ -452,7 +491,7 @@ class MapView(_AxesCanvas):
         if self._last is not None and self._last.shape == values.shape and np.array_equal(self._last, values):
             return False
         self._last = values.copy()
-        self.photo.configure(data=ppm_bytes(self._grid.rgb(values)), format="PPM")
+        self.photo.configure(data=ppm_bytes(self._grid.rgb(values / self.top)), format="PPM")
         self.image_puts += 1
         return True
 

@@ -44,12 +44,12 @@ import numpy as np
 from bullet_therapy.errors import BadInput
 from bullet_therapy.strain_map import SECOND_VIEWS, StrainViews
 
-from .map_view import MapView, Trail, View, ppm_bytes
+from .map_view import MapView, Trail, View, colour_top, ppm_bytes
 from .participant_window import ParticipantWindow
 from .protocol import DEFAULT_REPETITIONS, DEFAULT_TASKS, Protocol, set_aside
 from .controller import TrialController
 from .runner import RateMeter
-from .widgets import InfoPanel, InputBar, Lamp, StripChart, fmt_deg
+from .widgets import InfoPanel, InputBar, Lamp, StripChart, first_sentence, fmt_deg, wrap_to_width
 
 __all__ = ["OperatorApp", "TASK_CHOICES", "INPUT_CHOICES", "AUDIO_CHOICES"]
 
@@ -273,7 +273,7 @@ class OperatorApp:
         self.w_task_file = ttk.Button(setup, text="File...", width=6, command=self._choose_task_file)
         self.w_task_file.grid(row=row, column=2, sticky="we", padx=(4, 0))
         row += 1
-        self.task_desc = ttk.Label(setup, text="", wraplength=215, style="Sub.TLabel", justify="left")
+        self.task_desc = wrap_to_width(ttk.Label(setup, text="", wraplength=215, style="Sub.TLabel", justify="left"))
         self.task_desc.grid(row=row, column=0, columnspan=3, sticky="we", pady=(0, 4))
         row += 1
         label("Run")
@@ -348,9 +348,9 @@ class OperatorApp:
         self.btn_protocol.grid(row=1, column=0, columnspan=2, sticky="we", pady=(3, 0))
         self.btn_protocol_stop = ttk.Button(prot, text="Stop protocol", command=self.stop_protocol)
         self.btn_protocol_stop.grid(row=1, column=2, sticky="we", padx=(4, 0), pady=(3, 0))
-        self.protocol_label = ttk.Label(prot, text="Not started: familiarisation, then each task "
-                                                   "K times, a break after each.",
-                                        wraplength=225, style="Sub.TLabel", justify="left")
+        self.protocol_label = wrap_to_width(ttk.Label(prot, text="Not started: familiarisation, then "
+                                                                 "each task K times, a break after each.",
+                                                      wraplength=225, style="Sub.TLabel", justify="left"))
         self.protocol_label.grid(row=2, column=0, columnspan=3, sticky="we", pady=(3, 2))
         prot.columnconfigure(2, weight=1)
         row += 1
@@ -360,13 +360,6 @@ class OperatorApp:
                      "Pause holds the arm; End trial saves it.")
         ttk.Label(setup, text=help_text, style="Sub.TLabel", justify="left").grid(
             row=row, column=0, columnspan=3, sticky="w")
-        row += 1
-        ttk.Label(setup, text="Events", style="Sub.TLabel").grid(row=row, column=0, sticky="w", pady=(8, 0))
-        row += 1
-        self.events_list = tk.Listbox(setup, height=5, width=30, font=("DejaVu Sans Mono", 8),
-                                      activestyle="none")
-        self.events_list.grid(row=row, column=0, columnspan=3, sticky="nsew")
-        setup.rowconfigure(row, weight=1)
         setup.columnconfigure(1, weight=1)
 
         # -- maps ------------------------------------------------------------------------------
@@ -382,8 +375,8 @@ class OperatorApp:
                                 colour_bar=True, width=460, height=360)
         self.ref_view.grid(row=0, column=1, sticky="nw", padx=(6, 0))
         # widths are set by _maps_resized
-        self.map_note = ttk.Label(centre, text="", style="Sub.TLabel")
-        self.map_note.pack(anchor="w", pady=(2, 0))
+        self.map_note = wrap_to_width(ttk.Label(centre, text="", style="Sub.TLabel"))
+        self.map_note.pack(anchor="w", fill="x", pady=(2, 0))
         vc = ttk.Frame(centre)
         vc.pack(fill="x", pady=(2, 0))
         ttk.Label(vc, text="View:").pack(side="left", padx=(0, 4))
@@ -431,6 +424,11 @@ class OperatorApp:
         self.op_bar.pack(anchor="w")
         self.beep_lamp = Lamp(left_in, text="beep sounding", diameter=26, font_size=10)
         self.beep_lamp.pack(anchor="w", pady=(6, 0))
+        # the event log takes the room under the bar (the set-up column has none to spare)
+        ttk.Label(left_in, text="Events", style="Sub.TLabel").pack(anchor="w", pady=(6, 0))
+        self.events_list = tk.Listbox(left_in, height=5, width=30, font=("DejaVu Sans Mono", 8),
+                                      activestyle="none")
+        self.events_list.pack(fill="both", expand=True)
         self.strip = StripChart(inp, window_s=10.0, width=520, height=150)
         self.strip.pack(side="left", fill="both", expand=True, padx=(8, 0))
 
@@ -469,7 +467,7 @@ class OperatorApp:
     def _maps_resized(self, event):
         """Give both maps the same plot size (one colour bar, on the reference map, serves
         both) and make them as tall as their width needs; the strip chart takes the rest."""
-        lm, rm_bar, rm = 52, 78, 14
+        lm, rm_bar, rm = 52, MapView.BAR_MARGIN, 14
         plot_w = max((event.width - 6 - 2 * lm - rm - rm_bar) // 2, 100)
         want_h = int(plot_w * 144 / 180 * 1.15) + 26 + 42
         widths = (plot_w + lm + rm, event.width - 6 - (plot_w + lm + rm))
@@ -502,10 +500,8 @@ class OperatorApp:
         try:
             from bullet_therapy.tasks import load_task
             t = load_task(self.task_file if choice == "file" else choice)
-            # the first sentence: the set-up column must leave room for the protocol and the events
-            desc = (t.description or t.name).split(". ")[0].rstrip(".") + "."
-            if len(desc) > 110:
-                desc = desc[:110].rsplit(" ", 1)[0].rstrip(",;:(") + " ..."
+            # the first sentence, whole (wrapped): the set-up column has room for no more
+            desc = first_sentence(t.description or t.name)
             self.task_desc.configure(text=f"{t.name}: {t.n_phases} phase(s), {t.duration_s:.0f} s. {desc}")
         except Exception as e:  # noqa: BLE001 - shown, not raised: the operator picks again
             self.task_desc.configure(text=f"cannot load: {e}")
@@ -1442,9 +1438,12 @@ class OperatorApp:
             h = list(self.hist)[::-1][::step][::-1]
             ts, ii, rr = zip(*h)
             self.strip.set(ts, ii, rr, last.get("t", t_now))
-        if self.map_view.show(loop.map, self.view):
+        # one colour scale for both maps, up to the drawn map's maximum: a faint map is seen,
+        # and the reference beside it is coloured alike (white where it is above that maximum)
+        top = colour_top(float(loop.map.values.max()))
+        if self.map_view.show(loop.map, self.view, top):
             self.map_puts.hit()
-        self.ref_view.show(self._second_map(loop.map, loop.reference), self.view)
+        self.ref_view.show(self._second_map(loop.map, loop.reference), self.view, top)
         alpha_hat, alpha_ref = last.get("alpha_hat"), last.get("alpha_ref")
         self.map_view.set_state(alpha_hat, alpha_ref)
         self.map_view.set_trail(self.trail)
@@ -1579,7 +1578,8 @@ class OperatorApp:
             })
         res = loop.map.resolution_deg
         self.map_note.configure(text=f"{self.view.title()} (grid {res:g} deg, map max "
-                                     f"{float(loop.map.values.max()):.2f}).  Red dot: estimate; "
+                                     f"{float(loop.map.values.max()):.2f}; both maps coloured 0 - "
+                                     f"{self.map_view.top:g}, white above).  Red dot: estimate; "
                                      f"circles: earlier states; blue: path, + robot target")
 
     # ------------------------------------------------------------------ running

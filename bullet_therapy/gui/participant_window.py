@@ -16,7 +16,7 @@ import textwrap
 import tkinter as tk
 
 from .map_view import StatePlot
-from .widgets import InputBar, Lamp, SpringSlider
+from .widgets import InputBar, Lamp, SpringSlider, wrap_to_width
 
 __all__ = ["ParticipantWindow"]
 
@@ -37,10 +37,12 @@ class ParticipantWindow(tk.Toplevel):
         big = ("DejaVu Sans", 20, "bold")
         huge = ("DejaVu Sans", 30, "bold")
 
-        self.message = tk.Label(self, text="Please wait: the session has not started yet.",
-                                font=huge, bg=BG, fg=FG, anchor="w")
+        # both lines wrap at the window's width: a long message takes two lines, never clipped
+        self.message = wrap_to_width(tk.Label(self, text="Please wait: the session has not started yet.",
+                                              font=huge, bg=BG, fg=FG, anchor="w", justify="left"))
         self.message.grid(row=0, column=0, columnspan=3, sticky="we", padx=18, pady=(12, 2))
-        self.detail = tk.Label(self, text="", font=("DejaVu Sans", 16), bg=BG, fg="#adb5bd", anchor="w")
+        self.detail = wrap_to_width(tk.Label(self, text="", font=("DejaVu Sans", 16), bg=BG, fg="#adb5bd",
+                                             anchor="w", justify="left"))
         self.detail.grid(row=1, column=0, columnspan=3, sticky="we", padx=18)
 
         left = tk.Frame(self, bg=BG)

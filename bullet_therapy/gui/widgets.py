@@ -8,14 +8,16 @@ damaged area at idle time), so redrawing the panels at 30-60 frames a second sta
 from __future__ import annotations
 
 import math
+import re
 import time
 import tkinter as tk
+import tkinter.font as tkfont
 from tkinter import ttk
 
 from .map_view import colour_hex
 
 __all__ = ["InputBar", "StripChart", "Lamp", "InfoPanel", "SpringSlider", "INPUT_COLOUR",
-           "REFERENCE_COLOUR"]
+           "REFERENCE_COLOUR", "wrap_to_width", "first_sentence", "half_width"]
 
 INPUT_COLOUR = "#e8590c"       # the participant's input i(t) in the strip chart
 REFERENCE_COLOUR = "#1c7ed6"   # the reference intensity i_ref
@@ -32,7 +34,7 @@ class InputBar(tk.Canvas):
     def __init__(self, master, orient="vertical", thickness=40, length=300, font_size=10,
                  show_value=True, bg="#ffffff", fg="#202020", **kw):
         w, h = ((thickness + 26 + 5 * font_size, length) if orient == "vertical"
-                else (length, thickness + 14 + 2 * font_size))
+                else (length, thickness + 16 + 2 * font_size))
         kw.setdefault("width", w)
         kw.setdefault("height", h)
         super().__init__(master, bg=bg, highlightthickness=0, **kw)
@@ -47,6 +49,12 @@ class InputBar(tk.Canvas):
         self.drawn_at = None
         self.on_drawn = None
         self._size = (0, 0)
+        # the end labels ("0%", "100%") are centred on the track's ends: room for their halves
+        if orient == "vertical":
+            half_line = tkfont.Font(root=self, font=self.font).metrics("linespace") // 2 + 2
+            self._ends = (0, max(12, half_line))
+        else:
+            self._ends = (max(10, half_width(self, self.font, "0%")), max(14, half_width(self, self.font, "100%")))
         self.bind("<Configure>", self._on_configure)
 
     def _on_configure(self, event):
@@ -59,8 +67,8 @@ class InputBar(tk.Canvas):
         t = self.thickness
         if self.orient == "vertical":
             top = 10 + (self.big_font[1] * 2 if self.show_value else 0)
-            return (8, top, 8 + t, h - 12)
-        return (10, 8, w - 14, 8 + t)
+            return (8, top, 8 + t, h - self._ends[1])
+        return (self._ends[0], 8, w - self._ends[1], 8 + t)
 
     def _layout(self):
         self.delete("all")
@@ -144,7 +152,8 @@ class StripChart(tk.Canvas):
     def _layout(self):
         self.delete("all")
         w, h = self._size
-        x0, y0, x1, y1 = 34, 20, w - 8, h - 22
+        # "now" is centred on the right edge of the box: room for its half
+        x0, y0, x1, y1 = 34, 20, w - max(8, half_width(self, self.font, "now")), h - 22
         self._box = (x0, y0, x1, y1)
         self.create_rectangle(x0, y0, x1, y1, outline="#495057")
         for k in range(0, 6):
@@ -222,6 +231,7 @@ class InfoPanel(ttk.LabelFrame):
             var = tk.StringVar(self, "-")
             lab = ttk.Label(self, textvariable=var, width=value_width, style="Value.TLabel")
             lab.grid(row=r, column=1, sticky="w")
+            wrap_to_width(lab)      # a long value (a renderer's name) takes a second line
             self._vars[name] = var
             self._labels[name] = lab
         self._shown = {}
@@ -313,6 +323,38 @@ class SpringSlider(tk.Canvas):
         self._draw()
         if self.on_release is not None:
             self.on_release()
+
+
+def wrap_to_width(label, margin=6):
+    """Wrap ``label``'s text at the width the layout gives it, whatever that is, instead of at
+    a guessed number of pixels (which clips, or wastes a line). ``margin`` covers the label's
+    own border and padding (a ttk label's are 2 px a side), so that the width it then asks
+    for never exceeds the width it was given (which would widen the column, and again)."""
+    def configure(event):
+        want = max(event.width - margin, 40)
+        if str(label.cget("wraplength")) != str(want):
+            label.configure(wraplength=want)
+    label.bind("<Configure>", configure, add="+")
+    return label
+
+
+def first_sentence(text):
+    """The first sentence of ``text``, whole: it ends at a full stop before a capitalised word,
+    not at an abbreviation ("Sec. III-D") nor inside a number.
+
+    >>> first_sentence("Familiarisation (paper Sec. III-D): the robot holds. A rest follows.")
+    'Familiarisation (paper Sec. III-D): the robot holds.'
+    >>> first_sentence("one sweep at PE 45.5 deg")
+    'one sweep at PE 45.5 deg.'
+    """
+    m = re.search(r"\.\s+(?=[A-Z]([a-z]|\s))", text)
+    return (text[: m.start()] if m else text).rstrip(". ") + "."
+
+
+def half_width(widget, font, text):
+    """Half the width in pixels of ``text`` in ``font`` (a Tk font description) on ``widget``'s
+    display, with a pixel to spare: the room a label centred on an edge needs beside it."""
+    return tkfont.Font(root=widget, font=font).measure(text) // 2 + 2
 
 
 def fmt_deg(values, digits=1):
