@@ -10,10 +10,12 @@ STAMP   = $(VENV)/.stamp-install
 # command is the new code; only a change of pyproject.toml (new dependencies, entry points) or
 # of this Makefile needs the reinstall. assets/ is found beside the package (world.assets_dir,
 # tasks.py), in a checkout and in an editable install alike.
+# (setuptools warns of folders named like the package in the working directory: here that
+# folder is the package itself, so the warning is silenced, not the install.)
 $(STAMP): pyproject.toml Makefile
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e ".[test,sounddevice]"
+	PYTHONWARNINGS="ignore:Editable installation" $(PY) -m pip install --quiet -e ".[test,sounddevice]"
 	@# simpleaudio has no Linux wheel and needs the ALSA headers; the program works without it.
 	@$(PY) -m pip install --quiet -e ".[audio]" >/dev/null 2>&1 \
 	  && echo "audio: simpleaudio installed" \
