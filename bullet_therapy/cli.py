@@ -60,6 +60,37 @@ def _gh_offset(text):
     return v
 
 
+#: Options whose value may itself start with "-" (a negative number first): argparse would
+#: take ``--gh-offset-mm -50,0,0`` for an option without its value.
+_NEGATIVE_VALUE_OPTIONS = ("--gh-offset-mm",)
+
+
+def _join_negative_values(argv):
+    """``--gh-offset-mm -50,0,0`` as ``--gh-offset-mm=-50,0,0``, which argparse reads as one
+    argument; anything after ``--`` is left alone."""
+    out, i = [], 0
+    while i < len(argv):
+        a = argv[i]
+        if a == "--":
+            return out + argv[i:]
+        if a in _NEGATIVE_VALUE_OPTIONS and i + 1 < len(argv) and argv[i + 1].startswith("-") \
+                and _looks_numeric(argv[i + 1]):
+            out.append(f"{a}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(a)
+        i += 1
+    return out
+
+
+def _looks_numeric(text):
+    try:
+        float(text.split(",")[0])
+    except ValueError:
+        return False
+    return True
+
+
 def _input_source(text):
     if text in ("keyboard", "slider", "sim") or (text.startswith("serial:") and len(text) > 7):
         return text
@@ -393,7 +424,7 @@ def main(argv=None):
     if not argv or (argv[0] not in SUBCOMMANDS and argv[0] not in ("-h", "--help")):
         argv.insert(0, "gui")
     try:
-        args = build_parser().parse_args(argv)
+        args = build_parser().parse_args(_join_negative_values(argv))
         return int(HANDLERS[args.command](args) or 0)
     except UsageError as e:
         print(str(e), file=sys.stderr)
