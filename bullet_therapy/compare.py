@@ -21,7 +21,10 @@ The core is pure numpy (no I/O):
   volume in deg^3 (count x the cell's volume); the peak of each and their change.
 
 The shell (`compare_files`, `run_compare`) reads the sessions, refuses maps on different grids
-and sessions of different participants or tasks (one line naming the file: exit 2), orders a
+and sessions of different participants or tasks (one line naming the file: exit 2), including
+those that share the labels but not the person, the task or the arm (a participant against a
+simulated patient, two patients, two task definitions by ``task_sha256``, left against right;
+a folder's sessions of one participant and task are held to the same), orders a
 folder's sessions by ``metadata.started_at`` then run, and compares each with the next.
 The summary line and the figure are of the FIRST against the LAST (the progress over the
 whole folder); ``compare.csv`` / ``compare.json`` hold every consecutive pair and that one.
@@ -224,6 +227,41 @@ def _same_study(sessions):
             if str(s.metadata[k]) != str(first.metadata[k]):
                 raise BadInput(f"{s.path}: metadata.{k}: {s.metadata[k]!r}, but {first.path.name} is "
                                f"{first.metadata[k]!r}; compare sessions of one participant and task")
+        _same_person_and_task(first, s)
+
+
+def _who(meta):
+    """Who pressed the button: ``("patient", name)`` for a simulated patient, else
+    ``("participant", None)`` (a person, or the simulated participant)."""
+    pat = meta.get("patient")
+    if isinstance(pat, dict):
+        return "patient", str(pat.get("name"))
+    return "participant", None
+
+
+def _same_person_and_task(first, s):
+    """Refuse what shares the labels but not the person, the task or the arm: a participant
+    against a simulated patient (both may be sub-01), two patients, two task definitions under
+    one label (``task_sha256``), or the other side. A file without ``task_sha256`` (schema /1)
+    cannot tell, and is let through on its label."""
+    a, b = first.metadata, s.metadata
+    wa, wb = _who(a), _who(b)
+    if wa[0] != wb[0]:
+        def say(w):
+            return f"a simulated patient ({w[1]})" if w[0] == "patient" else "a participant (no patient)"
+        raise BadInput(f"{s.path}: metadata.patient: {say(wb)}, but {first.path.name} is {say(wa)}; "
+                       f"a participant's map and a patient's are not one person's progress")
+    if wa != wb:
+        raise BadInput(f"{s.path}: metadata.patient.name: {wb[1]!r}, but {first.path.name} is patient "
+                       f"{wa[1]!r}; compare one patient's sessions")
+    ha, hb = a.get("task_sha256"), b.get("task_sha256")
+    if ha and hb and ha != hb:
+        raise BadInput(f"{s.path}: metadata.task_sha256: task {b['task']!r} is defined otherwise than in "
+                       f"{first.path.name} ({hb[:12]}... vs {ha[:12]}...); compare sessions of one task "
+                       f"definition")
+    if a.get("side") != b.get("side"):
+        raise BadInput(f"{s.path}: metadata.side: {b.get('side')!r}, but {first.path.name} is "
+                       f"{a.get('side')!r}; compare sessions of one arm")
 
 
 def _is_derived(meta):

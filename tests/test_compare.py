@@ -12,7 +12,7 @@ from bullet_therapy.compare import (DEFAULT_NOISE, K_SPREAD, changes, compare_fi
 from bullet_therapy.errors import BadInput
 from bullet_therapy.session_file import empty_arrays, example_metadata, read_session, write_session
 
-from cli_helpers import cli
+from cli_helpers import ROOT, cli
 from cli_helpers import one_line_exit_2 as _one_line_exit_2
 
 AXES = (np.arange(-8, 9, 4.0), np.arange(20, 61, 4.0), np.arange(80, 101, 4.0))
@@ -221,3 +221,59 @@ def test_the_compare_door_refuses_crafted_files_in_one_line(tmp_path):
     lines = r.stderr.strip().splitlines()
     assert r.returncode == 2 and "Traceback" not in r.stderr and len(lines) == 2, r.stderr
     assert "skipped" in lines[0] and "a.npz" in lines[0] and "0 valid session file(s)" in lines[1]
+
+
+# ----------------------------------------------------------------------------- across people or tasks
+
+def test_refuses_a_patient_against_a_participant_who_share_sub_01(two_trials, tmp_path):
+    """Issue 21 item 3: the simulated participant's sub-01 and a simulated patient's sub-01 are
+    two people; "progress" between them is a lie."""
+    a, _ = two_trials
+    task = a.parent.parent / "short.json"
+    r = cli("trial", "--headless", "--task", str(task), "--patient", str(ROOT / "docs" / "example_patient.json"),
+            "--run", "7", "--out", str(tmp_path / "runs"))
+    assert r.returncode == 0, r.stderr[-500:]
+    pat = tmp_path / "runs" / "sub-01_task-short_run-7.npz"
+    assert read_session(pat).metadata["participant"] == "01"
+    line = one_line_exit_2(cli("compare", str(a), str(pat)), pat.name, a.name, "metadata.patient",
+                           "simulated patient", "participant")
+    assert "progress" in line
+    # a folder holding both, chosen by the labels they share: refused alike
+    (tmp_path / "runs" / a.name).write_bytes(a.read_bytes())
+    one_line_exit_2(cli("compare", str(tmp_path / "runs"), "--participant", "01", "--task", "short"),
+                    "metadata.patient")
+    # and two patients under one id
+    s = read_session(pat)
+    other = {**s.metadata, "run": 8, "patient": {**s.metadata["patient"], "name": "someone else"}}
+    (tmp_path / "p2").mkdir()
+    p2 = write_session(tmp_path / "p2" / "sub-01_task-short_run-8.npz", dict(s.arrays), other)
+    one_line_exit_2(cli("compare", str(pat), str(p2)), p2.name, "metadata.patient.name", "someone else")
+
+
+def test_refuses_two_task_definitions_that_share_a_label(two_trials, tmp_path):
+    a, _ = two_trials
+    spec = json.loads((a.parent.parent / "short.json").read_text())
+    other_task = tmp_path / "short.json"
+    other_task.write_text(json.dumps({**spec, "speed_deg_s": 8.0}))     # the same name, "short"
+    r = cli("trial", "--headless", "--task", str(other_task), "--run", "5", "--audio", "none",
+            "--out", str(tmp_path / "runs"))
+    assert r.returncode == 0, r.stderr[-500:]
+    b = tmp_path / "runs" / "sub-01_task-short_run-5.npz"
+    assert read_session(b).metadata["task_sha256"] != read_session(a).metadata["task_sha256"]
+    one_line_exit_2(cli("compare", str(a), str(b)), b.name, a.name, "metadata.task_sha256", "'short'")
+
+
+def test_refuses_the_other_arm_and_lets_a_schema_1_file_through_on_its_label(tmp_path):
+    m = cloud((0, 30, 90))
+    left = session(tmp_path / "sub-01_task-A_run-1.npz", m)
+    s = read_session(left)
+    for d in ("r", "h"):
+        (tmp_path / d).mkdir()
+    right = write_session(tmp_path / "r" / "sub-01_task-A_run-2.npz", dict(s.arrays),
+                          {**s.metadata, "run": 2, "side": "right"})
+    with pytest.raises(BadInput, match=r"metadata.side: 'right', but sub-01_task-A_run-1.npz is 'left'"):
+        compare_files([left, right], out=tmp_path / "c")
+    # no task_sha256 on one side (an older file): nothing to tell them apart by, compared
+    hashed = write_session(tmp_path / "h" / "sub-01_task-A_run-3.npz", dict(s.arrays),
+                           {**s.metadata, "run": 3, "task_sha256": "0" * 64})
+    assert compare_files([left, hashed], out=tmp_path / "c").overall.n_rose == 0
