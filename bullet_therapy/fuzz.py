@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .fuzz_json import fuzz_json_numbers
+
 
 @dataclass
 class Outcome:
@@ -666,7 +668,7 @@ def fuzz_strain_maps(cases, seed=0):
     return out
 
 
-FUZZERS = {"serial": fuzz_serial, "tasks": fuzz_tasks, "patients": fuzz_patients,
+FUZZERS = {"serial": fuzz_serial, "tasks": fuzz_tasks, "patients": fuzz_patients, "json numbers": fuzz_json_numbers,
            "strain maps": fuzz_strain_maps,
            "sessions": fuzz_session_files, "bids": fuzz_bids,
            "arguments": fuzz_arguments, "file commands": fuzz_files_through_commands}
@@ -681,7 +683,7 @@ def main(argv=None):
     a = ap.parse_args(argv)
     crashed = 0
     for name, fuzzer in FUZZERS.items():
-        n = a.cases if name not in ("sessions", "bids") else max(1, a.cases // 10)
+        n = a.cases if name not in ("sessions", "bids", "json numbers") else max(1, a.cases // 10)
         n = max(1, n // _SLOW[name]) if name in _SLOW else n
         t0 = time.perf_counter()
         o = fuzzer(n, a.seed)

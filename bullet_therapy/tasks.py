@@ -552,17 +552,19 @@ def load_task(name_or_path):
 
 def load_small_json(path, limit, what, error):
     """The parsed JSON of a small regular file (`read_small_text`), or ``error`` in one line
-    naming the file: not JSON (line and column), nested too deeply, absurd numbers."""
+    naming the file: not JSON (line and column), nested too deeply, a number out of
+    `json_input`'s bounds (naming its field)."""
+    from .json_input import NumberOutOfBounds, loads_bounded
+
     text = read_small_text(path, limit, what, error)
     try:
-        return json.loads(text)
+        return loads_bounded(text)
+    except NumberOutOfBounds as e:     # before it reaches a float() that would overflow
+        raise error(f"{path}: {e.field}: {e.what}: not a {what} value") from None
     except json.JSONDecodeError as e:
         raise error(f"{path}: (JSON): line {e.lineno} column {e.colno}: {e.msg}") from None
     except RecursionError:
         raise error(f"{path}: (JSON): nested too deeply to be a {what}") from None
-    except ValueError as e:            # e.g. an integer of thousands of digits
-        why = ("a number with thousands of digits" if "digits" in str(e) else str(e).splitlines()[0])
-        raise error(f"{path}: (JSON): {why}: not a {what} value") from None
 
 
 def read_small_text(path, limit, what, error):
@@ -579,6 +581,21 @@ def read_small_text(path, limit, what, error):
 def read_small_bytes(path, limit, what, error):
     """The bytes of a regular file of at most ``limit`` bytes, or ``error`` (see
     `read_small_text`)."""
+    path = Path(path)
+    check_small_file(path, limit, what, error)
+    try:
+        with open(path, "rb") as f:
+            data = f.read(limit + 1)
+    except OSError as e:
+        raise error(f"{path}: cannot read the {what} ({e.strerror or e})") from None
+    if len(data) > limit:
+        raise error(f"{path}: more than {limit:,} bytes; a {what} is at most {limit:,} bytes")
+    return data
+
+
+def check_small_file(path, limit, what, error):
+    """The size of ``path`` if it is a regular file of at most ``limit`` bytes, else ``error``
+    (one line naming it) before anything is opened: a FIFO or a device could hang."""
     import stat
 
     path = Path(path)
@@ -592,14 +609,7 @@ def read_small_bytes(path, limit, what, error):
         raise error(f"{path}: is {kind}, not a regular {what}")
     if st.st_size > limit:
         raise error(f"{path}: {st.st_size:,} bytes; a {what} is at most {limit:,} bytes")
-    try:
-        with open(path, "rb") as f:
-            data = f.read(limit + 1)
-    except OSError as e:
-        raise error(f"{path}: cannot read the {what} ({e.strerror or e})") from None
-    if len(data) > limit:
-        raise error(f"{path}: more than {limit:,} bytes; a {what} is at most {limit:,} bytes")
-    return data
+    return st.st_size
 
 
 def _is_number(x):
