@@ -34,9 +34,10 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import re
 import sys
-from pathlib import Path, PurePosixPath
+from pathlib import Path
 
 import numpy as np
 
@@ -45,9 +46,7 @@ from .atomic import write_atomic
 from .beeps import BEEP_S
 from .errors import EXIT_OK, BadInput
 from .naming import sanitize_label
-from .session_file import (SCHEMA, SCORE_KEYS, SessionFileError, parse_session_name,
-                           read_session, validate_arrays, validate_metadata, write_session)
-from .tasks import read_small_bytes, read_small_text
+from .session_file import SCHEMA, SCORE_KEYS, parse_session_name, read_session
 
 __all__ = ["BIDS_VERSION", "TRACKSYS", "BidsError", "export_bids", "import_bids", "run_export_bids",
            "run_import_bids", "MAX_BIDS_TSV_BYTES", "MAX_BIDS_JSON_BYTES", "MAX_BIDS_NPY_BYTES",
@@ -300,19 +299,30 @@ def _find_sessions(path: Path) -> list:
     return [(path, path.name)]
 
 
-def export_bids(path, out) -> list:
+def export_bids(path, out, skipped=None) -> list:
     """Write the session file ``path``, or every session under the study folder ``path``, as
     the BIDS dataset ``out`` (a new or empty folder); returns the session files exported.
 
     Every session is read (and checked) before anything is written; a bad one raises
     SessionFileError naming it, two sessions with the same subject, task and run BidsError.
+    In a folder, the copies `analyze` makes (`analysis.is_derived`: delay- or gain-compensated,
+    corrected; e.g. a report written into the study folder, as the README does) are not
+    recordings and are left out, appended to ``skipped`` when given. The dataset is written
+    into a hidden folder beside ``out`` and renamed to ``out`` at the end (`_write_dataset`),
+    so that a failed export (a full disk) leaves nothing that looks complete.
     """
+    from .analysis import is_derived
+
     path, out = Path(path), Path(out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         _fail(out, "--bids", "exists and is not an empty folder; export into a new folder")
     sessions, taken = [], {}
     for p, rel in _find_sessions(path):
         s = read_session(p)
+        if path.is_dir() and is_derived(s.metadata):
+            if skipped is not None:
+                skipped.append(p)
+            continue
         if s.n_samples == 0:
             # BIDS allows no empty recording file, and a session without samples has nothing to share
             _fail(p, "t", "no samples: BIDS has no place for an empty recording (move this file away)")
@@ -322,6 +332,9 @@ def export_bids(path, out) -> list:
                            f"run-{labels[2]}); BIDS needs one recording per run")
         taken[labels] = p
         sessions.append((s, labels, rel))
+    if not sessions:
+        _fail(path, None, "only copies made by analyze (delay- or gain-compensated) in this folder; "
+                          "export the trials' folder")
     files = {
         "dataset_description.json": _json({
             "Name": f"bullet_therapy sessions ({path.name})", "BIDSVersion": BIDS_VERSION, "DatasetType": "raw",
@@ -343,272 +356,56 @@ def export_bids(path, out) -> list:
     files["participants.tsv"] = "participant_id\n" + "".join(f"sub-{s}\n" for s in subjects)
     for s, (sub, task, run), rel in sessions:
         files.update(_session_files(s, sub, task, run, rel))
-    for rel, data in files.items():
-        target = out / rel
-        try:
-            target.parent.mkdir(parents=True, exist_ok=True)
-            write_atomic(target, data)
-        except OSError as e:
-            _fail(target, None, f"cannot write ({e.strerror or e})")
+    _write_dataset(files, out)
     return [s.path for s, _, _ in sessions]
+
+
+def _write_dataset(files, out):
+    """Write ``files`` (relative path -> text or bytes) into a new hidden folder beside
+    ``out``, then rename it to ``out`` (which is absent or an empty folder). On any failure the
+    hidden folder is removed and nothing is left at ``out``: a retry starts afresh."""
+    import shutil
+    import tempfile
+
+    from .atomic import current_umask
+
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.partial-"))
+        tmp.chmod(0o777 & ~current_umask())        # mkdtemp's 0700: the dataset is for colleagues too
+    except OSError as e:
+        _fail(out, "--bids", f"cannot create a folder beside it ({e.strerror or e})")
+    try:
+        for rel, data in files.items():
+            target = tmp / rel
+            try:
+                target.parent.mkdir(parents=True, exist_ok=True)
+                write_atomic(target, data)
+            except OSError as e:
+                _fail(out / rel, None, f"cannot write ({e.strerror or e}); nothing was left at {out}")
+        try:
+            os.replace(tmp, out)            # onto an empty folder too, on POSIX
+        except OSError:
+            if not (out.is_dir() and not any(out.iterdir())):
+                raise
+            out.rmdir()                     # Windows renames onto nothing only
+            os.replace(tmp, out)
+    except OSError as e:
+        shutil.rmtree(tmp, ignore_errors=True)
+        _fail(out, "--bids", f"cannot rename the finished dataset into place ({e.strerror or e})")
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
 
 
 def run_export_bids(path, out, stream=None):
     """``bullet-therapy export PATH --bids DIR``: returns the exit status (0)."""
-    done = export_bids(path, out)
-    print(f"{out}  BIDS dataset of {len(done)} session(s)", file=stream or sys.stdout)
+    skipped = []
+    done = export_bids(path, out, skipped)
+    left = f" ({len(skipped)} cop{'y' if len(skipped) == 1 else 'ies'} made by analyze left out)" if skipped else ""
+    print(f"{out}  BIDS dataset of {len(done)} session(s){left}", file=stream or sys.stdout)
     return EXIT_OK
 
 
-# --------------------------------------------------------------------------- reading
-
-def _read_json(path, what):
-    text = read_small_text(path, MAX_BIDS_JSON_BYTES, what, BidsError)
-
-    def refuse(name):
-        raise ValueError(f"{name} is not valid JSON")
-
-    try:
-        data = json.loads(text, parse_constant=refuse)
-    except json.JSONDecodeError as e:
-        _fail(path, "(JSON)", f"line {e.lineno} column {e.colno}: {e.msg}")
-    except RecursionError:
-        _fail(path, "(JSON)", f"nested too deeply to be a {what}")
-    except ValueError as e:
-        _fail(path, "(JSON)", str(e).splitlines()[0])
-    if not isinstance(data, dict):
-        _fail(path, "(top level)", "expected a JSON object")
-    return data
-
-
-def _get(d, key, path, kind, what):
-    if key not in d:
-        _fail(path, key, "missing")
-    v = d[key]
-    if not isinstance(v, kind) or isinstance(v, bool):
-        _fail(path, key, f"expected {what}, got {json.dumps(v)[:60]}")
-    return v
-
-
-def _read_tsv(path, header: bool, what, width=None):
-    """(header or None, rows of fields) of a TSV file: a tab-separated table, every row
-    ``width`` fields wide (default: as wide as the header, or the first row)."""
-    text = read_small_text(path, MAX_BIDS_TSV_BYTES, what, BidsError)
-    lines = text.split("\n")
-    if lines and lines[-1] == "":
-        lines.pop()
-    rows = [line.rstrip("\r").split("\t") for line in lines]
-    head = None
-    if header:
-        if not rows:
-            _fail(path, "(header)", "missing: the file is empty")
-        head = rows.pop(0)
-    if width is None:
-        width = len(head) if head is not None else (len(rows[0]) if rows else 0)
-    for i, r in enumerate(rows):
-        if len(r) != width:
-            _fail(path, f"line {i + 1 + header}", f"{len(r)} fields, expected {width}"
-                  + (f" (one per channel of {path.name.replace('_motion.tsv', '_channels.tsv')})"
-                     if not header else ""))
-    return head, rows
-
-
-def _numbers(path, rows, col, name, line0):
-    """Column ``col`` of ``rows`` as float64: numbers or ``n/a`` (NaN)."""
-    out = np.empty(len(rows))
-    for i, r in enumerate(rows):
-        text = r[col]
-        if text == "n/a":
-            out[i] = np.nan
-        elif _NUMBER.fullmatch(text):
-            out[i] = float(text)
-        else:
-            _fail(path, f"line {i + line0} column {name}", f"expected a number or n/a, got {text[:40]!r}")
-    return out
-
-
-def _safe_rel(value, path):
-    """A session file's path relative to the output folder: no escape, no hidden part."""
-    if not isinstance(value, str) or not value or "\\" in value or "\x00" in value:
-        _fail(path, "BulletTherapy.SourcePath", f"expected a relative path, got {json.dumps(value)[:60]}")
-    p = PurePosixPath(value)
-    if p.is_absolute() or any(part in ("", ".", "..") or part.startswith(".") for part in p.parts) \
-            or p.suffix != ".npz" or len(p.parts) > 16:
-        _fail(path, "BulletTherapy.SourcePath", f"expected a relative path to a .npz file, got {value[:60]!r}")
-    return p
-
-
-def _read_map(path_npy: Path, axes_ref):
-    """One derivative map and its sidecar's grid; the grid must agree with ``axes_ref`` when given."""
-    side = _read_json(path_npy.with_suffix(".json"), "map sidecar")
-    where = path_npy.with_suffix(".json")
-    axes = _get(side, "Axes", where, list, "a list")
-    if axes != list(_AXES):
-        _fail(where, "Axes", f"expected {list(_AXES)}, got {json.dumps(axes)[:60]}")
-    grid = _get(side, "Grid", where, dict, "an object {AR, PE, SE}")
-    out = []
-    for ax in _AXES:
-        v = grid.get(ax)
-        if not (isinstance(v, list) and v and all(isinstance(x, (int, float)) and not isinstance(x, bool)
-                                                  for x in v)):
-            _fail(where, f"Grid.{ax}", "expected a non-empty list of numbers")
-        a = np.array(v, dtype=float)
-        if not np.all(np.isfinite(a)) or np.any(np.diff(a) <= 0):
-            _fail(where, f"Grid.{ax}", "grid axis must be finite and strictly increasing")
-        out.append(a)
-    if axes_ref is not None and not all(a.shape == b.shape and np.array_equal(a, b) for a, b in zip(out, axes_ref)):
-        _fail(where, "Grid", "differs from the grid of the session's other maps")
-    data = read_small_bytes(path_npy, MAX_BIDS_NPY_BYTES, "map (.npy)", BidsError)
-    import io
-
-    try:
-        m = np.load(io.BytesIO(data), allow_pickle=False)
-    except Exception as e:  # noqa: BLE001 - a damaged .npy (any reason) must be one line
-        _fail(path_npy, None, f"not a readable .npy array ({type(e).__name__}: {str(e)[:80]})")
-    if not isinstance(m, np.ndarray) or m.dtype.kind not in "fiu":
-        _fail(path_npy, None, f"expected a real numeric array, got {getattr(m, 'dtype', type(m).__name__)}")
-    shape = tuple(a.size for a in out)
-    if m.shape != shape:
-        _fail(path_npy, None, f"shape {m.shape} does not match the sidecar's grid {shape}")
-    return m.astype(np.float64), out
-
-
-def _read_session_bids(root: Path, motion_json: Path):
-    """(relative path, arrays, metadata) of the session whose motion sidecar is ``motion_json``."""
-    side = _read_json(motion_json, "motion sidecar")
-    bt = _get(side, "BulletTherapy", motion_json, dict, "an object (written by bullet-therapy export --bids)")
-    schema = _get(bt, "Schema", motion_json, str, "a string")
-    if schema != SCHEMA:
-        _fail(motion_json, "BulletTherapy.Schema", f"unsupported {schema[:60]!r} (expected {SCHEMA!r})")
-    rel = _safe_rel(bt.get("SourcePath"), motion_json)
-    meta = validate_metadata(_get(bt, "Metadata", motion_json, dict, "an object"), f"{motion_json}: BulletTherapy")
-    scores = _get(bt, "Scores", motion_json, dict, "an object")
-    fs = side.get("SamplingFrequency")
-    if not (isinstance(fs, (int, float)) and not isinstance(fs, bool) and fs > 0):
-        _fail(motion_json, "SamplingFrequency", f"expected a positive number, got {json.dumps(fs)[:60]}")
-
-    stem = motion_json.name[: -len("_motion.json")]
-    m = re.fullmatch(rf"(sub-[A-Za-z0-9]+)_(task-[A-Za-z0-9]+)_tracksys-{TRACKSYS}_(run-\d+)", stem)
-    if not m:
-        _fail(motion_json, None, f"not a sub-<id>_task-<T>_tracksys-{TRACKSYS}_run-<k>_motion.json name")
-    run_stem = f"{m.group(1)}_{m.group(2)}_{m.group(3)}"
-    mdir = motion_json.parent
-
-    # motion: the channels say what each column is
-    ch_path = mdir / f"{stem}_channels.tsv"
-    head, ch_rows = _read_tsv(ch_path, True, "channels table")
-    if "name" not in head or "units" not in head:
-        _fail(ch_path, "(header)", "needs the columns name and units")
-    names = [r[head.index("name")] for r in ch_rows]
-    if len(set(names)) != len(names):
-        _fail(ch_path, "name", "a channel is listed twice")
-    known = ["t"] + [f"{p}_{ax}" for p in _STATES.values() for ax in _AXES]
-    for i, name in enumerate(names):
-        if name not in known:
-            _fail(ch_path, f"line {i + 2} name", f"unknown channel {name[:40]!r} (expected {', '.join(known)})")
-        unit, wanted = ch_rows[i][head.index("units")], "s" if name == "t" else "deg"
-        if unit != wanted:
-            _fail(ch_path, f"line {i + 2} units", f"{name}: expected {wanted}, got {unit[:20]!r}")
-    for need in ["t"] + [f"alpha_hat_{ax}" for ax in _AXES]:
-        if need not in names:
-            _fail(ch_path, "name", f"channel {need} missing")
-    mo_path = mdir / f"{stem}_motion.tsv"
-    _, rows = _read_tsv(mo_path, False, "motion recording", width=len(names))
-    col = {name: _numbers(mo_path, rows, i, name, 1) for i, name in enumerate(names)}
-    n = len(rows)
-    arrays = {"t": col["t"]}
-    for key, prefix in _STATES.items():
-        group = [f"{prefix}_{ax}" for ax in _AXES]
-        if any(g in col for g in group) and not all(g in col for g in group):
-            _fail(ch_path, "name", f"{prefix}: give all of {', '.join(group)} or none")
-        arrays[key] = np.column_stack([col[g] for g in group]) if group[0] in col else np.full((n, 3), np.nan)
-
-    # the button
-    beh_path = root / m.group(1) / "beh" / f"{run_stem}_beh.tsv"
-    bhead, brows = _read_tsv(beh_path, True, "button table")
-    if "t" not in bhead or "intensity" not in bhead:
-        _fail(beh_path, "(header)", "needs the columns t and intensity")
-    for c in bhead:
-        if c != "t" and c not in _BEH:
-            _fail(beh_path, "(header)", f"unknown column {c[:40]!r} (expected t, {', '.join(_BEH)})")
-    if len(brows) != n:
-        _fail(beh_path, "(rows)", f"{len(brows)} samples, but {mo_path.name} has {n}")
-    bcol = {c: _numbers(beh_path, brows, i, c, 2) for i, c in enumerate(bhead)}
-    if not np.array_equal(bcol["t"], arrays["t"]):
-        _fail(beh_path, "column t", f"differs from the clock of {mo_path.name}")
-    for k in _BEH:
-        arrays[k] = bcol[k] if k in bcol else np.full(n, np.nan)
-
-    # beeps
-    ev_path = mdir / f"{run_stem}_events.tsv"
-    ehead, erows = _read_tsv(ev_path, True, "events table")
-    if ehead[:3] != ["onset", "duration", "trial_type"]:
-        _fail(ev_path, "(header)", "expected onset, duration, trial_type first")
-    onsets = _numbers(ev_path, erows, 0, "onset", 2)
-    kinds = [r[2] for r in erows]
-    beeps = onsets[[k == "beep" for k in kinds]] if erows else np.zeros(0)
-    if not np.all(np.isfinite(beeps)):
-        _fail(ev_path, "column onset", "a beep's onset must be a number")
-    arrays["beep_onsets"] = beeps
-
-    # scores
-    for k in SCORE_KEYS:
-        v = scores.get(k, "missing")
-        if v is not None and not (isinstance(v, (int, float)) and not isinstance(v, bool)):
-            _fail(motion_json, f"BulletTherapy.Scores.{k}", f"expected a number or null, got {json.dumps(v)[:60]}")
-        arrays[k] = np.float64(np.nan if v is None else v)
-
-    # maps
-    ddir = root / "derivatives" / "bullet_therapy" / m.group(1) / "motion"
-    axes = None
-    for key, desc in _MAPS.items():
-        arrays[key], axes = _read_map(ddir / f"{stem}_desc-{desc}_discomfortmap.npy", axes)
-    for k, a in zip(("ar_deg", "pe_deg", "se_deg"), axes):
-        arrays[k] = a
-    arrays = validate_arrays(arrays, motion_json)
-    return rel, arrays, meta
-
-
-def import_bids(directory, out) -> list:
-    """Rebuild the session files of the BIDS dataset ``directory`` (written by `export_bids`)
-    under ``out``, each at its original relative path; returns the paths written.
-
-    Every session is read and checked before the first is written; an existing file is never
-    overwritten (SessionFileError, exit status 2).
-    """
-    root, out = Path(directory), Path(out)
-    if not root.is_dir():
-        _fail(root, None, "no such folder (expected a BIDS dataset)")
-    _read_json(root / "dataset_description.json", "dataset description")
-    sidecars = sorted(root.glob(f"sub-*/motion/sub-*_tracksys-{TRACKSYS}_*_motion.json"))
-    if not sidecars:
-        _fail(root, None, f"no sub-*/motion/*_tracksys-{TRACKSYS}_*_motion.json: not a dataset written by "
-                          "bullet-therapy export --bids")
-    if len(sidecars) > MAX_BIDS_SESSIONS:
-        _fail(root, None, f"{len(sidecars):,} sessions; a dataset holds at most {MAX_BIDS_SESSIONS:,}")
-    sessions, seen = [], {}
-    for sc in sidecars:
-        rel, arrays, meta = _read_session_bids(root, sc)
-        if rel in seen:
-            _fail(sc, "BulletTherapy.SourcePath", f"{rel} is also the source of {seen[rel]}")
-        seen[rel] = sc
-        sessions.append((rel, arrays, meta))
-    targets = [out.joinpath(*rel.parts) for rel, _, _ in sessions]
-    for target in targets:       # all or nothing: refuse before the first file is written
-        if target.exists():
-            raise SessionFileError(target, None, "file exists; a session is never overwritten")
-    written = []
-    for target, (rel, arrays, meta) in zip(targets, sessions):
-        try:
-            target.parent.mkdir(parents=True, exist_ok=True)
-            written.append(write_session(target, arrays, meta))
-        except OSError as e:
-            _fail(target, None, f"cannot write ({e.strerror or e})")
-    return written
-
-
-def run_import_bids(directory, out, stream=None):
-    """``bullet-therapy import-bids DIR --out D``: returns the exit status (0)."""
-    done = import_bids(directory, out)
-    print(f"{out}  {len(done)} session file(s) rebuilt from {directory}", file=stream or sys.stdout)
-    return EXIT_OK
+# The reading side lives in bids_import (this module's size); its entry points stay here too.
+from .bids_import import import_bids, run_import_bids  # noqa: E402

@@ -238,3 +238,94 @@ def test_a_session_without_samples_is_refused_not_written_empty(tmp_path):
     with pytest.raises(BidsError, match=r"run-1\.npz: t: no samples"):
         export_bids(path, tmp_path / "ds")
     assert not (tmp_path / "ds").exists()
+
+
+# --------------------------------------------------------------------------- issue 21: nothing on trust
+
+def _rename_session(ds, old, new):
+    """Every file of one session renamed (``old`` -> ``new`` in the name), as an adversary would."""
+    for p in sorted(ds.rglob(f"*{old}*")):
+        p.rename(p.with_name(p.name.replace(old, new)))
+
+
+def _scale_clock(ds, factor):
+    """The clock column (first) of the motion and button tables multiplied by ``factor``."""
+    for p, skip in ((ds / f"{MOTION}_motion.tsv", 0), (ds / "sub-01/beh/sub-01_task-tiny_run-1_beh.tsv", 1)):
+        lines = p.read_text().splitlines()
+        out = lines[:skip] + [repr(float(x.split("\t")[0]) * factor) + x[x.index("\t"):] for x in lines[skip:]]
+        p.write_text("\n".join(out) + "\n")
+
+
+@pytest.mark.parametrize("edit, words", [
+    # a file named sub-99 run-7 that holds sub-01 run-1
+    (lambda ds: _rename_session(ds, "sub-01_task-tiny", "sub-99_task-tiny"), ["sub-99", "sub-01", "SourcePath"]),
+    (lambda ds: _rename_session(ds, "tiny_tracksys-robot_run-1", "tiny_tracksys-robot_run-7"),
+     ["motion.json", "run-7", "holds run-1"]),
+    (lambda ds: _scale_clock(ds, 1000.0), ["motion.tsv", "column t", "SamplingFrequency", "a clock in ms"]),
+    (lambda ds: _sidecar(ds, lambda d: d.pop("SamplingFrequency")), ["motion.json", "SamplingFrequency", "null"]),
+    (lambda ds: _sidecar(ds, lambda d: d.__setitem__("SamplingFrequency", 0)), ["SamplingFrequency", "positive"]),
+    (lambda ds: _sidecar(ds, lambda d: d.__setitem__("SamplingFrequency", 1000)),
+     ["motion.json", "SamplingFrequency", "1000 Hz", "t_s is 0.01"]),
+    (lambda ds: _replace(ds / f"{MOTION}_motion.json", '"SamplingFrequency": 100.0',
+                         '"SamplingFrequency": ' + "9" * 400), ["motion.json", "SamplingFrequency", "400 digits"]),
+    (lambda ds: _replace(ds / f"{MOTION}_motion.json", '"run": 1', '"run": 1e400'),
+     ["motion.json", "BulletTherapy.Metadata.run", "too large"]),
+])
+def test_names_clock_and_numbers_are_checked_against_the_content(study, tmp_path, edit, words):
+    ds = _damaged(study, tmp_path, edit)
+    one_line_exit_2(cli("import-bids", str(ds), "--out", str(tmp_path / "back")), *words)
+    assert not (tmp_path / "back").exists() or not any((tmp_path / "back").rglob("*.npz"))
+
+
+def test_a_big_motion_table_is_streamed_with_a_progress_bar(study, tmp_path, monkeypatch, capsys):
+    from bullet_therapy import bids_import, tsv_stream
+
+    monkeypatch.setattr(bids_import, "PROGRESS_BYTES", 1)
+    monkeypatch.setattr(tsv_stream, "CHUNK_LINES", 16)          # the tiny trial's rows in many chunks
+    back = import_bids(study[2], tmp_path / "back")
+    assert "import-bids sub-01_task-tiny_tracksys-robot_run-1_motion.tsv" in capsys.readouterr().err
+    for p in back:
+        assert_same_session(read_session(study[1] / p.relative_to(tmp_path / "back")), read_session(p))
+
+
+def test_the_readme_order_analyze_into_the_study_then_export(study, tmp_path):
+    """README: `analyze study --out study/report`, then `export study --bids DIR`. The report's
+    compensated copies are analyze's, not recordings: left out, said on the line."""
+    src = tmp_path / "study"
+    shutil.copytree(study[1], src)
+    r = cli("analyze", str(src), "--out", str(src / "report"), "--delay-source", "response")
+    assert r.returncode == 0, r.stderr[-500:]
+    copies = sorted((src / "report").rglob("*.npz"))
+    assert copies                                             # there is something to leave out
+    r = cli("export", str(src), "--bids", str(tmp_path / "ds"))
+    assert r.returncode == 0, r.stderr[-500:]
+    word = "copy" if len(copies) == 1 else "copies"
+    assert f"BIDS dataset of 2 session(s) ({len(copies)} {word} made by analyze left out)" in r.stdout
+    back = import_bids(tmp_path / "ds", tmp_path / "back")
+    assert sorted(p.relative_to(tmp_path / "back") for p in back) == \
+        sorted(p.relative_to(study[1]) for p in study[1].rglob("*.npz"))
+
+
+_FULL_DISK = """
+import resource, signal, sys
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)        # a write past the limit fails (EFBIG), as on a full disk
+resource.setrlimit(resource.RLIMIT_FSIZE, (int(sys.argv[1]), int(sys.argv[1])))
+sys.argv = ["bullet-therapy", *sys.argv[2:]]
+from bullet_therapy.cli import main
+sys.exit(main())
+"""
+
+
+def test_a_full_disk_leaves_nothing_that_looks_complete_and_the_retry_works(study, tmp_path):
+    _, src, _ = study
+    out = tmp_path / "exports" / "ds"
+    # 200 kB: the JSON and TSV files fit, the first map (0.6 MB) does not
+    r = subprocess.run([sys.executable, "-c", _FULL_DISK, str(200_000), "export", str(src), "--bids", str(out)],
+                       capture_output=True, text=True, timeout=120, cwd=str(Path(__file__).resolve().parents[1]))
+    line = one_line_exit_2(r, "discomfortmap.npy", "cannot write")
+    assert "nothing was left" in line
+    assert not out.exists()
+    assert [p.name for p in out.parent.iterdir()] == []         # no partial folder either
+    r = cli("export", str(src), "--bids", str(out))
+    assert r.returncode == 0, r.stderr[-500:]
+    assert len(import_bids(out, tmp_path / "back")) == 2
