@@ -407,5 +407,18 @@ def run_export_bids(path, out, stream=None):
     return EXIT_OK
 
 
-# The reading side lives in bids_import (this module's size); its entry points stay here too.
-from .bids_import import import_bids, run_import_bids  # noqa: E402
+# The reading side lives in bids_import (this module's size); its entry points stay here too,
+# imported when called (bids_import imports this module).
+
+def import_bids(directory, out) -> list:
+    """`bids_import.import_bids`: the session files of a dataset written by `export_bids`."""
+    from .bids_import import import_bids as run
+
+    return run(directory, out)
+
+
+def run_import_bids(directory, out, stream=None):
+    """`bids_import.run_import_bids`: ``bullet-therapy import-bids DIR --out D``."""
+    from .bids_import import run_import_bids as run
+
+    return run(directory, out, stream=stream)
