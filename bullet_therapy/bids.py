@@ -35,7 +35,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import re
 import sys
 from pathlib import Path
 
@@ -44,44 +43,24 @@ import numpy as np
 from . import __version__
 from .atomic import write_atomic
 from .beeps import BEEP_S
-from .errors import EXIT_OK, BadInput
-from .naming import sanitize_label
-from .session_file import SCHEMA, SCORE_KEYS, parse_session_name, read_session
+from .errors import EXIT_OK
+from .session_file import SCHEMA, SCORE_KEYS, read_session
+
+from .bids_layout import (_AXES, _BEH, _MAPS, _STATES, BIDS_VERSION, MAX_BIDS_JSON_BYTES,  # noqa: F401
+                          MAX_BIDS_NPY_BYTES, MAX_BIDS_SESSIONS, MAX_BIDS_TSV_BYTES, TRACKSYS, BidsError,
+                          _fail, _labels)
+from .bids_import import import_bids, run_import_bids  # noqa: F401 - the reading side, kept apart for size
 
 __all__ = ["BIDS_VERSION", "TRACKSYS", "BidsError", "export_bids", "import_bids", "run_export_bids",
            "run_import_bids", "MAX_BIDS_TSV_BYTES", "MAX_BIDS_JSON_BYTES", "MAX_BIDS_NPY_BYTES",
            "MAX_BIDS_SESSIONS"]
 
-BIDS_VERSION = "1.10.0"
-#: The tracking system label: the robot's kinematics, from which every angle is computed.
-TRACKSYS = "robot"
-
-#: Largest TSV read back (a 4 h trial at 100 Hz, every channel, is about 400 MB of text).
-MAX_BIDS_TSV_BYTES = 1 << 30
-#: Largest JSON sidecar read back (a session's metadata and events are kilobytes).
-MAX_BIDS_JSON_BYTES = 16 << 20
-#: Largest map read back (the 4 deg grid is 0.6 MB; a 1 deg grid about 40 MB).
-MAX_BIDS_NPY_BYTES = 256 << 20
-#: Most sessions one dataset may hold (a study of the paper's size has a few hundred).
-MAX_BIDS_SESSIONS = 100_000
-
-_AXES = ("AR", "PE", "SE")
-#: Channel groups of the motion recording: session array key -> channel name prefix.
-_STATES = {"alpha_hat_deg": "alpha_hat", "alpha_true_deg": "alpha_true", "alpha_ref_deg": "alpha_ref"}
 _STATE_TEXT = {
     "alpha_hat": "estimated shoulder state, from the robot's end-effector pose",
     "alpha_true": "ground-truth shoulder state of the simulated arm",
     "alpha_ref": "the robot's reference (trajectory) in shoulder space (compliant mode: the person's own path)",
 }
 _AXIS_TEXT = {"AR": "axial rotation", "PE": "plane of elevation", "SE": "elevation"}
-#: The button's table: column -> (session key, description). ``intensity`` is always written.
-_BEH = {
-    "intensity": "participant input i(t) in [0, 1]; n/a while the input device is faulted",
-    "reference_intensity": "i_ref(alpha_hat(t)): the reference map interpolated at the estimated state",
-    "felt_intensity": "the simulated patient's felt level at the true shoulder state",
-}
-#: Maps: session key -> desc label of the derivative.
-_MAPS = {"map": "drawn", "reference_map": "reference", "true_discomfort_map": "true"}
 _MAP_METHOD = {
     "drawn": ("Drawn by the participant, paper eqs. 2-4: every logged sample with a finite input draws "
               "f(alpha) = i * prod_j exp(-0.5 ((alpha_j - alpha_hat_j) / sigma_j)^2), sigma = i * WidthsDeg / 4, "
@@ -92,16 +71,6 @@ _MAP_METHOD = {
     "true": ("A simulated patient's latent discomfort field (the maximum over the patient's clouds) at "
              "every grid node, exact, not drawn; NaN for anyone but a simulated patient."),
 }
-_NUMBER = re.compile(r"[+-]?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?|[+-]?inf")
-
-
-class BidsError(BadInput):
-    """A BIDS dataset (or an export target) that cannot be used: ``"<file>: <field>: <what>"``."""
-
-
-def _fail(path, field, what):
-    raise BidsError(f"{path}: {field}: {what}" if field else f"{path}: {what}")
-
 
 # --------------------------------------------------------------------------- writing
 
@@ -139,18 +108,6 @@ def _names(sub, task, run):
     """File name stems of one session: (motion stem, run stem)."""
     base = f"sub-{sub}_task-{task}"
     return f"{base}_tracksys-{TRACKSYS}_run-{run}", f"{base}_run-{run}"
-
-
-def _labels(session_path: Path, metadata) -> tuple:
-    """(sub, task, run) of a session: from its BIDS-like file name, else from its metadata."""
-    parsed = parse_session_name(session_path.name)
-    if parsed:
-        return parsed
-    try:
-        return (sanitize_label(metadata["participant"], "participant"), sanitize_label(metadata["task"], "task"),
-                int(metadata["run"]))
-    except ValueError as e:
-        _fail(session_path, "metadata", str(e))
 
 
 def _events_rows(s) -> list:
@@ -405,20 +362,3 @@ def run_export_bids(path, out, stream=None):
     left = f" ({len(skipped)} cop{'y' if len(skipped) == 1 else 'ies'} made by analyze left out)" if skipped else ""
     print(f"{out}  BIDS dataset of {len(done)} session(s){left}", file=stream or sys.stdout)
     return EXIT_OK
-
-
-# The reading side lives in bids_import (this module's size); its entry points stay here too,
-# imported when called (bids_import imports this module).
-
-def import_bids(directory, out) -> list:
-    """`bids_import.import_bids`: the session files of a dataset written by `export_bids`."""
-    from .bids_import import import_bids as run
-
-    return run(directory, out)
-
-
-def run_import_bids(directory, out, stream=None):
-    """`bids_import.run_import_bids`: ``bullet-therapy import-bids DIR --out D``."""
-    from .bids_import import run_import_bids as run
-
-    return run(directory, out, stream=stream)

@@ -26,8 +26,8 @@ from pathlib import Path, PurePosixPath
 
 import numpy as np
 
-from . import bids as _bids
-from .bids import _AXES, _BEH, _MAPS, _NUMBER, _STATES, TRACKSYS, BidsError, _fail, _labels
+from . import bids_layout as _bids
+from .bids_layout import _AXES, _BEH, _MAPS, _NUMBER, _STATES, TRACKSYS, BidsError, _fail, _labels
 from .errors import EXIT_OK
 from .json_input import NumberOutOfBounds, loads_bounded
 from .session_file import (SCHEMA, SCORE_KEYS, SessionFileError, parse_session_name, validate_arrays,

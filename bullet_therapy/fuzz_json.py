@@ -57,15 +57,30 @@ def _replace_one_number(text, rng):
 _MARK = "@@number@@"
 
 
+#: A valid patient file (docs/patient_format.md), every key given.
+_PATIENT = {"name": "pj", "discomfort_clouds": [{"center_deg": [0, 45, 92], "intensity": 0.9, "sigma_deg": [15, 8, 8]}],
+            "response": {"delay_s": 1.0, "gain": 0.8, "exponent": 1.0, "noise_sd": 0.04}, "gh_offset_mm": [0, 2, -1]}
+
+
+def _small_session(path):
+    """A valid session file of 30 samples at 10 ms, its numbers for the sidecar to carry."""
+    import numpy as np
+
+    from .session_file import empty_arrays, example_metadata, write_session
+
+    a = empty_arrays(np.arange(-90, 91, 45.0), np.arange(-20, 161, 45.0), np.arange(0, 145, 45.0), n=30)
+    a.update(t=np.arange(30) * 0.01, intensity=np.linspace(0, 0.5, 30), alpha_hat_deg=np.full((30, 3), 10.0))
+    return write_session(path, a, example_metadata(participant="01", task="A", run=1, seed=7))
+
+
 def _doors(tmp):
     """(name, good text, reader(path), refusal class) of each door."""
     from .bids import BidsError, export_bids, import_bids
     from .errors import BadInput
-    from .fuzz import _GOOD_PATIENT, _GOOD_TASK, _sample_session
     from .patient import PatientError, load_patient
-    from .tasks import TaskError, load_task
+    from .tasks import TaskError, load_task, tasks_dir
 
-    session = _sample_session(tmp / "sub-01_task-free_run-1.npz")
+    session = _small_session(tmp / "sub-01_task-A_run-1.npz")
     export_bids(session, tmp / "bids")
     sidecar = next((tmp / "bids").glob("sub-*/motion/*_motion.json"))
     counter = [0]
@@ -74,14 +89,14 @@ def _doors(tmp):
         counter[0] += 1
         import_bids(path.parents[2], tmp / f"restored{counter[0]}")
 
-    return [("task", json.dumps(_GOOD_TASK, indent=1), load_task, TaskError, None),
-            ("patient", json.dumps(_GOOD_PATIENT, indent=1), load_patient, PatientError, None),
+    return [("task", (tasks_dir() / "A.json").read_text(encoding="utf-8"), load_task, TaskError, None),
+            ("patient", json.dumps(_PATIENT, indent=1), load_patient, PatientError, None),
             ("bids", sidecar.read_text(encoding="utf-8"), import_once, (BidsError, BadInput), sidecar)]
 
 
 def fuzz_json_numbers(cases, seed=0):
     """Out-of-bounds and edge numbers in task, patient and BIDS sidecar files (module docstring)."""
-    from .fuzz import Outcome, _one_line
+    from .fuzz_common import Outcome, _one_line
 
     rng = random.Random(seed)
     out = Outcome("json numbers")

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bullet_therapy import bids
+from bullet_therapy import bids_layout
 from bullet_therapy.bids import BidsError, export_bids, import_bids
 from bullet_therapy.session_file import (ARRAY_KEYS, empty_arrays, example_metadata, read_session,
                                          write_session)
@@ -221,11 +221,11 @@ def test_bad_targets_and_sources_are_one_line_exit_2(study, tmp_path):
 
 
 def test_files_beyond_the_limits_are_refused_before_reading(study, tmp_path, monkeypatch):
-    monkeypatch.setattr(bids, "MAX_BIDS_TSV_BYTES", 1000)
+    monkeypatch.setattr(bids_layout, "MAX_BIDS_TSV_BYTES", 1000)
     with pytest.raises(BidsError, match=r"\.tsv: .*at most 1,000 bytes"):
         import_bids(study[2], tmp_path / "back")
     monkeypatch.undo()
-    monkeypatch.setattr(bids, "MAX_BIDS_NPY_BYTES", 1000)
+    monkeypatch.setattr(bids_layout, "MAX_BIDS_NPY_BYTES", 1000)
     with pytest.raises(BidsError, match=r"discomfortmap\.npy: .*at most 1,000 bytes"):
         import_bids(study[2], tmp_path / "back")
 
@@ -329,3 +329,10 @@ def test_a_full_disk_leaves_nothing_that_looks_complete_and_the_retry_works(stud
     r = cli("export", str(src), "--bids", str(out))
     assert r.returncode == 0, r.stderr[-500:]
     assert len(import_bids(out, tmp_path / "back")) == 2
+
+
+def test_the_reader_module_imports_on_its_own():
+    # bids re-exports bids_import's entry points; bids_import needs only bids_layout
+    r = subprocess.run([sys.executable, "-c", "import bullet_therapy.bids_import as b; print(b.import_bids.__name__)"],
+                       capture_output=True, text=True, cwd=str(Path(__file__).resolve().parents[1]))
+    assert r.returncode == 0 and r.stdout.strip() == "import_bids", r.stderr[-500:]

@@ -13,7 +13,7 @@ PKG = Path(__file__).resolve().parents[1] / "bullet_therapy"
 #: The pure core: science only (numpy, the standard library's pure parts).
 CORE = {"shoulder", "discomfort_map", "tasks", "metrics", "beeps", "participant", "safety",
         "iiwa", "impedance", "reachability", "session", "cohort_replay", "compensation", "errors",
-        "naming", "patient", "gh_calibration", "recovery"}
+        "naming", "patient", "gh_calibration", "recovery", "json_input"}
 #: What the core must never import.
 FORBIDDEN_IN_CORE = {"pybullet", "tkinter", "serial", "sounddevice", "simpleaudio", "matplotlib",
                      "argparse"}
