@@ -48,7 +48,7 @@ from .session_file import SCHEMA, SCORE_KEYS, read_session
 
 from .bids_layout import (_AXES, _BEH, _MAPS, _STATES, BIDS_VERSION, MAX_BIDS_JSON_BYTES,  # noqa: F401
                           MAX_BIDS_NPY_BYTES, MAX_BIDS_SESSIONS, MAX_BIDS_TSV_BYTES, TRACKSYS, BidsError,
-                          _fail, _labels)
+                          _check_labels, _fail, _labels)
 from .bids_import import import_bids, run_import_bids  # noqa: F401 - the reading side, kept apart for size
 
 __all__ = ["BIDS_VERSION", "TRACKSYS", "BidsError", "export_bids", "import_bids", "run_export_bids",
@@ -284,6 +284,7 @@ def export_bids(path, out, skipped=None) -> list:
             # BIDS allows no empty recording file, and a session without samples has nothing to share
             _fail(p, "t", "no samples: BIDS has no place for an empty recording (move this file away)")
         labels = _labels(p, s.metadata)
+        _check_labels(p, labels, s.metadata)
         if labels in taken:
             _fail(p, None, f"same subject, task and run as {taken[labels]} (sub-{labels[0]} task-{labels[1]} "
                            f"run-{labels[2]}); BIDS needs one recording per run")

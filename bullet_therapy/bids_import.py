@@ -27,7 +27,8 @@ from pathlib import Path, PurePosixPath
 import numpy as np
 
 from . import bids_layout as _bids
-from .bids_layout import _AXES, _BEH, _MAPS, _NUMBER, _STATES, TRACKSYS, BidsError, _fail, _labels
+from .bids_layout import (_AXES, _BEH, _MAPS, _NUMBER, _STATES, TRACKSYS, BidsError, _check_labels, _fail,
+                          _labels)
 from .errors import EXIT_OK
 from .json_input import NumberOutOfBounds, loads_bounded
 from .session_file import (SCHEMA, SCORE_KEYS, SessionFileError, parse_session_name, validate_arrays,
@@ -127,16 +128,18 @@ def _stream(path, what, header, names=None, hint=""):
 
 
 def _check_name(motion_json, m, rel, meta):
-    """The file's sub/task/run must be what `bids.export_bids` names the session it holds:
-    from its source file's name, else its metadata (`bids._labels`)."""
-    want = _labels(Path(rel.name), meta)
+    """The file's sub/task/run must be what `bids.export_bids` names the session it holds
+    (from its source file's name, else its metadata: `bids_layout._labels`), and the
+    metadata's own (`bids_layout._check_labels`), so neither a renamed file nor a SourcePath
+    edited to match it passes."""
     got = (m.group(1)[4:], m.group(2)[5:], int(m.group(3)[4:]))
-    for field, w, g, key in zip(("sub", "task", "run"), want, got, ("participant", "task", "run")):
-        if str(w) != str(g):
-            source = (f"SourcePath {rel.as_posix()!r}" if parse_session_name(rel.name)
-                      else f"BulletTherapy.Metadata.{key} {meta[key]!r}")
-            _fail(motion_json, f"{field}-{g}",
-                  f"the file name says {field}-{g}, but it holds {field}-{w} ({source}); a renamed file")
+    if parse_session_name(rel.name):
+        want = _labels(Path(rel.name), meta)
+        for field, w, g in zip(("sub", "task", "run"), want, got):
+            if str(w) != str(g):
+                _fail(motion_json, f"{field}-{g}", f"the name says {field}-{g}, but it holds {field}-{w} "
+                                                   f"(BulletTherapy.SourcePath {rel.as_posix()!r}); a renamed file")
+    _check_labels(motion_json, got, meta)
 
 
 def _check_clock(t, fs, meta, mo_path, motion_json):

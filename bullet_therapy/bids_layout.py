@@ -55,3 +55,14 @@ def _labels(session_path: Path, metadata) -> tuple:
                 int(metadata["run"]))
     except ValueError as e:
         _fail(session_path, "metadata", str(e))
+
+
+def _check_labels(path, labels, metadata, where=None):
+    """A session's labels (sub, task, run: from a file name) must be its metadata's
+    (participant, task, run), else BidsError naming ``where`` (default ``path``) and the field:
+    a renamed file, or a SourcePath edited to match one, holds another run than it says."""
+    for field, got, key in zip(("sub", "task", "run"), labels, ("participant", "task", "run")):
+        want = metadata[key]
+        if str(got) != str(want):
+            _fail(where or path, f"{field}-{got}", f"the name says {field}-{got}, but the session it holds is "
+                                                   f"{field}-{want} (metadata.{key}); a renamed file")

@@ -336,3 +336,21 @@ def test_the_reader_module_imports_on_its_own():
     r = subprocess.run([sys.executable, "-c", "import bullet_therapy.bids_import as b; print(b.import_bids.__name__)"],
                        capture_output=True, text=True, cwd=str(Path(__file__).resolve().parents[1]))
     assert r.returncode == 0 and r.stdout.strip() == "import_bids", r.stderr[-500:]
+
+
+def test_a_source_path_edited_to_match_a_renamed_file_is_refused_too(study, tmp_path):
+    """The file named sub-99 run-7 whose SourcePath was edited to say so still holds sub-01
+    run-1 (its metadata); and a session file renamed so is refused by the export too."""
+    def edit(ds):
+        _sidecar(ds, lambda d: d["BulletTherapy"].__setitem__("SourcePath", "sub-01/sub-01_task-tiny_run-7.npz"))
+        _rename_session(ds, "tiny_tracksys-robot_run-1", "tiny_tracksys-robot_run-7")
+        _rename_session(ds, "sub-01_task-tiny_run-1", "sub-01_task-tiny_run-7")
+    ds = _damaged(study, tmp_path, edit)
+    one_line_exit_2(cli("import-bids", str(ds), "--out", str(tmp_path / "back")), "motion.json", "run-7",
+                    "metadata.run")
+    renamed = tmp_path / "src" / "sub-01_task-tiny_run-7.npz"
+    renamed.parent.mkdir()
+    shutil.copy(study[1] / "sub-01" / "sub-01_task-tiny_run-1.npz", renamed)
+    one_line_exit_2(cli("export", str(renamed), "--bids", str(tmp_path / "ds2")), renamed.name, "run-7",
+                    "metadata.run")
+    assert not (tmp_path / "ds2").exists()
