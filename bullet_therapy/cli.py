@@ -165,12 +165,18 @@ def build_parser():
     p.add_argument("--headless", action="store_true", help="no window: print one summary line on stdout")
 
     p = sub.add_parser("study", help="run a whole simulated study",
-                       description="Familiarisation, then each task K times, for N simulated participants.")
+                       description="Familiarisation, then each task K times, for N simulated participants. "
+                                   "At most 1,000 participants and 1,000 patients. One writer at a time: "
+                                   "the study holds DIR/.lock while it runs (a second one is refused). "
+                                   "Ctrl+C or SIGTERM stops handing out trials at once (exit 130 / 143); "
+                                   "the same command resumes.")
     p.add_argument("--participants", type=_nonneg_int, default=0, metavar="N",
-                   help="how many simulated participants (ids 01, 02, ...). Default: 0 (then give --patients)")
+                   help="how many simulated participants (ids 01, 02, ...), at most 1,000. Default: 0 "
+                        "(then give --patients)")
     p.add_argument("--patients", type=_nonneg_int, default=0, metavar="N",
-                   help="how many simulated patients (P01, P02, ...; bullet_therapy.patient.COHORT): "
-                        "familiarisation, each task K times, then each again with --calibrate-shoulder. Default: 0")
+                   help="how many simulated patients (P01, P02, ...; bullet_therapy.patient.COHORT), at most "
+                        "1,000: familiarisation, each task K times, then each again with --calibrate-shoulder. "
+                        "Default: 0")
     p.add_argument("--calibrate-shoulder", action="store_true",
                    help="fit the GH centre before every participant's trial (a patient's raw trials are never "
                         "calibrated: their calibrated twins are)")
@@ -178,7 +184,11 @@ def build_parser():
                    help="how many times each participant runs each task (the paper: 5)")
     p.add_argument("--tasks", default="A,B,C", help="comma-separated, run in this order. Default: A,B,C")
     p.add_argument("--out", required=True, metavar="DIR",
-                   help="the study folder (sub-<id>/ folders and study.json); running again resumes it")
+                   help="the study folder (sub-<id>/ folders, the plan study.json, one line per trial in "
+                        "study.jsonl); running again resumes it (a changed trial option is refused)")
+    p.add_argument("--redo", action="store_true",
+                   help="run every planned trial again: the files there, study.json and study.jsonl are "
+                        "renamed <name>.redo (never deleted); the options given may differ from the old ones")
     p.add_argument("--seed", type=_nonneg_int, default=0, metavar="N",
                    help="seed of the cohort and of every trial. Default: 0")
     p.add_argument("--audio", default="none", choices=("auto", "simpleaudio", "sounddevice", "wav", "none"),
@@ -313,7 +323,7 @@ def _cmd_study(args):
     return run_study(StudySpec(participants=args.participants, repetitions=args.repetitions,
                                out=args.out, tasks=args.tasks, seed=args.seed, audio=args.audio,
                                side=args.side, jobs=args.jobs, patients=args.patients,
-                               calibrate_shoulder=args.calibrate_shoulder))
+                               calibrate_shoulder=args.calibrate_shoulder, redo=args.redo))
 
 
 def _cmd_analyze(args):

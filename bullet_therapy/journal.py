@@ -9,6 +9,12 @@ number. When the trial ends normally the session file replaces the journal; afte
 `recover` assembles the journal into the trial's session file (metadata ``recovered: true``,
 event ``recovered``).
 
+A journal's writer holds a record lock on it while it writes (`journal_in_use`), so that no
+one sets aside a live journal. A journal is unlinked only by its writer, and only while its
+path still names the file the writer has open (`Journal.close`), or by `recover` once the
+session file it made reads back. In a study folder `recover` holds the folder's lock
+(`bullet_therapy.study_lock`).
+
 Format (little-endian): the magic ``b"BTJ1"``, then chunks ``kind (1 byte) | length (u32) |
 payload``: kind ``H`` a JSON header (metadata and the task), ``S`` samples (float64 rows of
 `session.SAMPLE_COLUMNS`), ``O`` beep onsets (float64), ``E`` events (JSON list). A chunk cut
@@ -27,8 +33,8 @@ from pathlib import Path
 import numpy as np
 
 from .errors import EXIT_NOT_SAVED, EXIT_OK, EXIT_USAGE, BadInput, NotSaved
-from .session_file import (SessionExistsError, SessionFileError, parse_session_name, session_path,
-                           write_session)
+from .session_file import (SessionExistsError, SessionFileError, parse_session_name, read_session,
+                           session_path, write_session)
 
 MAGIC = b"BTJ1"
 SUFFIX = ".journal"
@@ -64,6 +70,7 @@ class Journal:
                 run = None        # taken: the next free one
                 continue
             k = parse_session_name(path.name)[2]
+            _lock_quietly(fd)
             j = cls(path, fd, k, n_columns)
             j._write(MAGIC)
             j._chunk(b"H", json.dumps({**header, "run": k}, ensure_ascii=False).encode("utf-8"))
@@ -101,14 +108,55 @@ class Journal:
         return self._fd is None
 
     def close(self, remove=False):
-        if self._fd is not None:
+        """Close the journal; with ``remove``, unlink it, but only if its path still names the
+        file written here (a path renamed meanwhile may name another writer's journal)."""
+        if self._fd is None:
+            return
+        try:
+            if remove and _same_file(self._fd, self.path):
+                self.path.unlink()
+        finally:
             os.close(self._fd)
             self._fd = None
-        if remove:
-            try:
-                self.path.unlink()
-            except FileNotFoundError:
-                pass
+
+
+def _same_file(fd, path):
+    try:
+        a, b = os.fstat(fd), os.stat(path)
+    except OSError:
+        return False
+    return (a.st_dev, a.st_ino) == (b.st_dev, b.st_ino)
+
+
+if sys.platform == "win32":  # pragma: no cover - no record locks on a journal there
+    def _lock_quietly(fd):
+        pass
+
+    def journal_in_use(path):
+        return False
+else:
+    import fcntl
+
+    def _lock_quietly(fd):
+        try:
+            fcntl.lockf(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            pass
+
+    def journal_in_use(path):
+        """Whether a live process writes ``path`` (it holds the journal's record lock). Not for
+        a journal this very process writes: closing the probe would drop that lock."""
+        try:
+            fd = os.open(path, os.O_RDWR)
+        except OSError:
+            return False
+        try:
+            fcntl.lockf(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            return True
+        finally:
+            os.close(fd)
+        return False
 
 
 def read_journal(path):
@@ -158,13 +206,16 @@ def recover(path, out=None):
     """Assemble a trial cut short into its session file; returns the session file's path.
 
     The session file takes the journal's run number, beside the journal or in ``out``; the
-    journal is removed only once the session file is safely written beside it (with ``out``
-    it is left in place). A write that fails raises `NotSaved` (the journal is kept).
+    journal is removed only once the session file written beside it reads back (with ``out``
+    it is left in place). A write that fails raises `NotSaved` (the journal is kept). A
+    journal that a live process still writes is refused (`JournalError`).
     """
     from .session import SAMPLE_COLUMNS, assemble_session
     from .tasks import Task, TaskError
 
     path = Path(path)
+    if journal_in_use(path):
+        raise JournalError(f"{path}: a running trial still writes it; it is recovered only after a crash")
     header, samples, onsets, events = read_journal(path)
     try:
         meta0, task_def, run = header["metadata"], header["task"], int(header["run"])
@@ -206,6 +257,10 @@ def recover(path, out=None):
         raise NotSaved(f"bullet-therapy recover: could not write {target} ({e.strerror or e}); "
                        f"the journal {path} is kept") from None
     if out is None:
+        try:
+            read_session(target)
+        except SessionFileError as e:
+            raise JournalError(f"{path}: {target} does not read back ({e.reason}); the journal is kept") from None
         path.unlink()
     return target
 
@@ -215,11 +270,28 @@ def run_recover_command(path, out=None, stream=None):
     journals): prints the path of each session file it assembles; a journal that cannot be
     assembled is named in one line on stderr and the others go on. Exit status 0 if every
     journal was assembled, 2 if one was bad (or there was none), 4 if a write failed."""
+    from .study_lock import acquire, study_root
+
     err = stream or sys.stderr
     path = Path(path)
     journals = sorted(path.rglob(f"*{SUFFIX}")) if path.is_dir() else [path]
     if not journals:
         raise JournalError(f"{path}: no journal (*{SUFFIX}) to recover")
+    # In a study folder, nothing is unlinked while another live process writes there.
+    locks = {}
+    try:
+        for j in journals:
+            root = study_root(j.parent)
+            if root is not None and root not in locks:
+                # the last writer's trace is put back: the next study says it took over
+                locks[root] = acquire(root, "recover", keep_content=True, stream=err)
+        return _recover_all(journals, out, err)
+    finally:
+        for lock in locks.values():
+            lock.release()
+
+
+def _recover_all(journals, out, err):
     status = EXIT_OK
     for j in journals:
         try:

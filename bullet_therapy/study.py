@@ -4,7 +4,9 @@ For each simulated participant: a familiarisation trial (task ``fam``), then eve
 times, in the order given (the paper: A, B, C, 5 times each, easiest first). One session
 file per trial, under ``DIR/sub-<id>/`` with BIDS-like names::
 
-    DIR/study.json                         the manifest (what ran, with which seeds/parameters)
+    DIR/study.json                         the plan (options, seeds, participants), written once
+    DIR/study.jsonl                        one line per finished trial (`study_manifest`)
+    DIR/.lock                              the one writer's lock (`study_lock`)
     DIR/sub-01/sub-01_task-fam_run-1.npz   familiarisation (gain and delay in its metadata)
     DIR/sub-01/sub-01_task-A_run-1.npz ... sub-01_task-C_run-5.npz
 
@@ -13,10 +15,26 @@ seed is derived from ``(--seed, participant, task, repetition)`` (`trial_seed`),
 is reproducible trial by trial, whatever ``--jobs`` and whatever was resumed.
 
 Resuming: running the same command again keeps every trial whose file reads back
-(`session_file.read_session`) and that the manifest records as this very trial (same seed,
-same task file, same file content); a missing trial is run, a broken or foreign file is
-renamed aside (``<name>.broken``, ``.broken-2``, ...) and the trial redone. A study folder
-made with another ``--seed``, ``--side`` or participant model is refused (exit 2).
+(`session_file.read_session`) and whose metadata is this very trial (participant, task, run,
+seed, task definition, participant model or patient, calibration), whether or not the log
+recorded it. A missing trial is run. A file that does not read back, or whose content is of
+another trial than its name says, is set aside (``<name>.broken``, ``.broken-2``, ...) and the
+trial redone; a trial that ended by a signal or a crash (`trial_end.needs_rerun`) is set aside
+as ``<name>.interrupted`` and redone; one ended by a protective stop, a hold limit or a held
+region is done (kept, never rerun). A valid trial of the right name that is not the planned
+one (a ``trial --out DIR/sub-01`` that took a planned run) is kept where it is and the planned
+trial is not run (said in one line). A changed trial option (``--seed``, ``--side``,
+``--audio``, ``--calibrate-shoulder``, a task's definition, the participant model, the
+patients) is refused before anything moves, naming it (exit 2). ``--redo`` runs every
+planned trial again on purpose: the files there, ``study.json`` and ``study.jsonl`` are set
+aside as ``<name>.redo`` (never deleted) and the study starts afresh with the options given.
+
+The study folder has one writer (`study_lock`): the study holds ``DIR/.lock`` for its whole
+run; a second study (or a ``trial --out`` into it) is refused while it runs. Ctrl+C or
+SIGTERM stops handing out trials at once; the running ones end as an interrupted trial does
+(saved, ``ended_by`` ``signal``), and the study exits 130 / 143. At most `MAX_PEOPLE`
+participants and `MAX_PEOPLE` patients; the record on disk is `study_manifest`'s (the plan
+``study.json`` plus one line per trial in ``study.jsonl``).
 
 ``--jobs J`` runs the trials in J processes (multiprocessing, spawn start method: each
 process builds its own PyBullet worlds), handing out one trial at a time in the plan's order,
@@ -46,41 +64,39 @@ the manifest, without a file, and tried again on resume. A patient's trial seeds
 
 from __future__ import annotations
 
-import concurrent.futures as cf
 import hashlib
 import json
-import math
-import multiprocessing as mp
-import os
-import queue as queue_mod
+import signal
 import sys
 import time
-import traceback
 import zlib
 from dataclasses import dataclass
-from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
 
 from . import __version__
-from .errors import EXIT_INTERNAL, EXIT_OK, BadInput, UsageError
+from .errors import EXIT_INTERNAL, EXIT_OK, EXIT_SIGINT, EXIT_SIGTERM, BadInput, UsageError
 from .atomic import write_atomic
-from .participant import Cohort, ParticipantModel, participant_seed, trial_seed
+from .participant import Cohort, participant_seed, trial_seed
 from .patient import COHORT
 from .progress import ProgressBar
 from .session_file import SessionFileError, read_session, session_path
+from .study_manifest import (LOG_NAME, MANIFEST_NAME, MANIFEST_SCHEMA, OLD_SCHEMA, StudyLog, convert_old,
+                             read_manifest, read_plan, set_aside, write_plan)
+from .study_manifest import now as _now
+from .trial_end import ended_by, needs_rerun
 
 __all__ = ["MANIFEST_NAME", "MANIFEST_SCHEMA", "StudySpec", "TrialSpec", "trial_seed", "plan_study",
            "plan_patients", "patient_trial_seed", "study_patients", "run_study", "read_manifest",
-           "CALIBRATED_RUN_OFFSET"]
+           "CALIBRATED_RUN_OFFSET", "MAX_PEOPLE", "check_existing"]
 
-MANIFEST_NAME = "study.json"
-MANIFEST_SCHEMA = "bullet_therapy.study/1"
 FAMILIARISATION = "fam"
 #: A patient's calibrated twin of raw run k is run this + k (see the module docstring).
 CALIBRATED_RUN_OFFSET = 100
 PATIENTS_DIR = "patients"
+#: The most participants, and the most patients, one study runs.
+MAX_PEOPLE = 1000
 
 
 # --------------------------------------------------------------------------- the plan
@@ -220,278 +236,41 @@ def plan_patients(patients, repetitions, tasks, seed):
     return plan
 
 
-# --------------------------------------------------------------------------- the manifest
+# --------------------------------------------------------------------------- what is there
 
-def _now():
-    return datetime.now(timezone.utc).isoformat(timespec="seconds")
+def check_existing(out_dir, spec, patient=None, calibrate=False, model=None):
+    """What to do with a planned trial's file: ``(action, reason, session)``.
 
-
-def _finite_or_none(x):
-    try:
-        x = float(x)
-    except (TypeError, ValueError):
-        return None
-    return x if math.isfinite(x) else None
-
-
-def _write_json_atomic(path, data):
-    """Write JSON so that the file is either the old one or the complete new one."""
-    write_atomic(path, json.dumps(data, indent=1, allow_nan=False) + "\n")
-
-
-def read_manifest(out_dir):
-    """The study manifest of ``out_dir`` as a dict, or None if there is none.
-
-    Raises SessionFileError (bad input) if it exists but is not a study manifest.
-    """
-    path = Path(out_dir) / MANIFEST_NAME
-    if not path.exists():
-        return None
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as e:
-        raise SessionFileError(path, None, f"unreadable study manifest ({e}); move it away to start afresh") from None
-    if not isinstance(data, dict) or data.get("schema") != MANIFEST_SCHEMA:
-        raise SessionFileError(path, "schema", f"not a {MANIFEST_SCHEMA} manifest")
-    return data
-
-
-def _sha256(path):
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
-def _aside(path):
-    """Rename a broken or foreign file out of the way (never overwritten); returns the new path."""
-    path = Path(path)
-    for k in range(1, 10000):
-        target = path.with_name(path.name + (".broken" if k == 1 else f".broken-{k}"))
-        if not target.exists() and not target.is_symlink():
-            os.rename(path, target)
-            return target
-    raise OSError(f"{path}: no free name to move it aside")
-
-
-def _check_existing(out_dir, spec, manifest_trials, patient=None, calibrate=False):
-    """``None`` if the trial's file is complete and valid and the manifest says it is this
-    trial (of the simulated ``patient``, a patient dict, for a patient's trial); otherwise the
-    reason it must be (re)done, or "missing"."""
+    ``keep`` (it reads back and is this very trial: of the simulated ``patient``, a patient
+    dict, or the participant ``model``, a dict), ``missing``, ``broken`` (it does not read back,
+    or its content is of another trial than its name: set aside), ``rerun`` (it ended by a
+    signal or a crash: set aside), ``foreign`` (a valid trial of this name that is not the
+    planned one: kept, the planned trial not run)."""
     path = Path(out_dir) / spec.rel_path
     if not path.exists():
-        return "missing"
-    entry = manifest_trials.get(spec.rel_path)
+        return "missing", "missing", None
     try:
         s = read_session(path)
     except SessionFileError as e:
-        return f"unreadable ({e.reason})"
-    if entry is None or entry.get("status") != "done":
-        return "not recorded as done in the study manifest"
-    want = spec.to_dict()
-    for key in ("participant", "label", "run", "seed", "task_sha256"):
-        if entry.get(key) != want[key]:
-            return f"the manifest records another trial ({key} {entry.get(key)!r}, expected {want[key]!r})"
+        return "broken", f"unreadable ({e.reason})", None
     meta = s.metadata
     if (str(meta.get("participant")) != spec.participant or meta.get("task") != spec.label
-            or meta.get("run") != spec.repetition or meta.get("seed") != spec.seed):
-        return "the file's metadata is of another trial"
-    if spec.patient is None and bool(meta.get("gh_calibration")) != bool(calibrate):
-        return "the file's trial was calibrated otherwise (--calibrate-shoulder)"
-    if spec.patient is not None and (meta.get("patient") != patient
-                                     or bool((meta.get("study") or {}).get("calibrated_twin")) != spec.calibrate):
-        return "the file's metadata is of another patient or calibration"
-    if entry.get("sha256") and entry["sha256"] != _sha256(path):
-        return "its content differs from what the manifest recorded"
-    return None
-
-
-# --------------------------------------------------------------------------- running trials
-
-
-
-def _run_one(spec, job):
-    """Run one trial in this process and write its file; returns the manifest entry."""
-    from .inputs import SimInput
-    from .metrics import response_delay
-    from .trial import Trial, TrialSpec
-
-    out_dir = Path(job["out"])
-    sub_dir = out_dir / f"sub-{spec.participant}"
-    path = out_dir / spec.rel_path
-    # A journal left by a run that was killed would make this trial take the next run
-    # number: it is moved aside with the broken files (the trial is run again).
-    stale = path.with_suffix(".journal")
-    if stale.exists():
-        moved = _aside(stale)
-        print(f"study: {stale}: left by a run that did not finish; moved to {moved.name}, "
-              "running the trial again", file=sys.stderr)
+            or meta.get("run") != spec.repetition):
+        return "broken", (f"its content is another trial's (sub-{meta.get('participant')} task "
+                          f"{meta.get('task')} run {meta.get('run')})"), s
+    if needs_rerun(meta):
+        return "rerun", f"it ended by {ended_by(meta)}", s
+    study = meta.get("study") or {}
+    if meta.get("seed") != spec.seed or study.get("task_sha256") != spec.task_sha256:
+        return "foreign", "not the planned trial (another seed or task definition)", s
     if spec.patient is None:
-        model = ParticipantModel.from_dict(job["models"][spec.participant])
-        extra = {"study": {"seed": job["seed"], "participant_index": spec.index,
-                           "participant_seed": participant_seed(job["seed"], spec.index),
-                           "repetition": spec.repetition, "trial_seed": spec.seed,
-                           "task_sha256": spec.task_sha256},
-                 "participant_model": model.to_dict()}
-        trial_spec = TrialSpec(task=spec.task, participant=spec.participant, run=spec.repetition,
-                               seed=spec.seed, side=job["side"], audio=job["audio"], input="sim",
-                               out=str(sub_dir), extra=extra,
-                               calibrate_shoulder=bool(job.get("calibrate_shoulder")),
-                               notes=f"simulated study, participant {spec.index}, repetition {spec.repetition}")
-        source = SimInput(model, seed=spec.seed)
-    else:
-        # The patient presses through `inputs.PatientInput`, which Trial.open builds from the
-        # patient file (with the trial's seed); their true GH offset comes from the file too.
-        repetition = spec.repetition - (CALIBRATED_RUN_OFFSET if spec.calibrate else 0)
-        extra = {"study": {"seed": job["seed"], "patient_index": spec.index, "patient_file": spec.patient,
-                           "repetition": repetition, "trial_seed": spec.seed,
-                           "task_sha256": spec.task_sha256, "calibrated_twin": spec.calibrate,
-                           "twin_of": spec.twin_of}}
-        what = f"calibrated twin of {spec.twin_of}" if spec.calibrate else f"repetition {repetition}"
-        trial_spec = TrialSpec(task=spec.task, participant=spec.participant, run=spec.repetition,
-                               seed=spec.seed, side=job["side"], audio=job["audio"], input="sim",
-                               out=str(sub_dir), extra=extra, patient=str(out_dir / spec.patient),
-                               calibrate_shoulder=spec.calibrate,
-                               notes=f"simulated study, patient {spec.participant}, {what}")
-        source = None
-    wall0 = time.perf_counter()
-    trial = Trial.open(trial_spec, source=source, accelerated_audio_note=False)
-    try:
-        trial.begin()
-        trial.run()
-        saved = trial.save()       # NotSaved (exit 4) names what failed and where the data is
-    finally:
-        trial.close()
-    written, arrays, metadata = saved.path, saved.arrays, saved.metadata
-    if Path(written).resolve() != path.resolve():
-        raise RuntimeError(f"{spec.rel_path}: the trial was saved as {written}")
-    has_ref = bool(np.any(np.isfinite(arrays["reference_intensity"])))
-    # A patient answers what they feel, not the task's reference: their delay is against that.
-    ref_i = arrays["felt_intensity"] if spec.patient is not None else arrays["reference_intensity"]
-    if spec.patient is not None:
-        has_ref = bool(np.any(np.isfinite(ref_i))) and "familiarisation" not in metadata
-    entry = {**spec.to_dict(), "file": spec.rel_path, "status": "done", "finished_at": _now(),
-             "wall_s": round(time.perf_counter() - wall0, 3), "sha256": _sha256(path),
-             "n_samples": int(len(arrays["t"])),
-             "intensity_score": _finite_or_none(arrays["intensity_score"]),
-             "map_score": _finite_or_none(arrays["map_score"]),
-             "map_score_layer": _finite_or_none(arrays["map_score_layer"]),
-             "delay_s": _finite_or_none(response_delay(arrays["t"], ref_i, arrays["intensity"]))
-             if has_ref else None}
-    if "recovery" in metadata:
-        entry["recovery"] = metadata["recovery"]
-    if spec.calibrate:
-        entry["gh_calibration"] = metadata.get("gh_calibration")
-    if "familiarisation" in metadata:
-        fam = metadata["familiarisation"]
-        entry["familiarisation"] = {"gain": _finite_or_none(fam.get("gain")),
-                                    "delay_s": _finite_or_none(fam.get("delay_s"))}
-    return entry
-
-
-def _run_participant(specs, job, report):
-    """Run one participant's pending trials in order; ``report(kind, payload)`` after each.
-
-    Stops at the first failure (``"bad_input"`` or ``"error"``). Returns the reports.
-    """
-    reports = []
-
-    def say(kind, payload):
-        reports.append((kind, payload))
-        report(kind, payload)
-
-    from .gh_calibration import CalibrationError
-
-    for spec in specs:
-        try:
-            entry = _run_one(spec, job)
-        except CalibrationError as e:
-            if not spec.calibrate:
-                say("bad_input", {"file": spec.rel_path, "message": str(e)})
-                break
-            # a twin whose calibration is refused is a result (that patient's shoulder could
-            # not be fitted), not a broken study: recorded, and tried again on resume
-            say("done", {**spec.to_dict(), "file": spec.rel_path, "status": "calibration_failed",
-                         "finished_at": _now(), "message": str(e)})
-            continue
-        except BadInput as e:
-            say("bad_input", {"file": spec.rel_path, "message": str(e)})
-            break
-        except Exception:  # noqa: BLE001 - reported to the parent, which decides
-            say("error", {"file": spec.rel_path, "traceback": traceback.format_exc()})
-            break
-        say("done", entry)
-    return reports
-
-
-_WORKER_QUEUE = None
-
-
-def _worker_init(q):
-    global _WORKER_QUEUE
-    _WORKER_QUEUE = q
-
-
-def _worker_trials(specs, job):
-    """Process-pool entry point: trials (one, as `_run_pool` hands them out). Each report goes
-    through the shared queue as it happens (progress, manifest) and all of them come back as
-    the result too."""
-    def report(kind, payload):
-        try:
-            _WORKER_QUEUE.put((kind, payload))
-        except Exception:  # noqa: BLE001 - progress only; the result carries the reports
-            pass
-    return _run_participant(specs, job, report)
-
-
-def _run_pool(by_participant, job, jobs, handle, failures):
-    """Trials in ``jobs`` spawned processes, one trial a unit of work, in the plan's order;
-    ``handle`` sees every report once. (Trials are independent: each has its own seed and
-    file. Handing out whole participants left a worker idle for up to a participant's trials:
-    3 participants on 2 processes scaled 1.5x at best.)"""
-    ctx = mp.get_context("spawn")
-    q = ctx.Queue()
-    seen = set()
-
-    def once(kind, payload):
-        key = (kind, payload.get("file"))
-        if key not in seen:
-            seen.add(key)
-            handle(kind, payload)
-
-    def drain():
-        while True:
-            try:
-                kind, payload = q.get_nowait()
-            except queue_mod.Empty:
-                return
-            once(kind, payload)
-
-    units = [[spec] for specs in by_participant.values() for spec in specs]
-    ex = cf.ProcessPoolExecutor(max_workers=min(jobs, len(units)), mp_context=ctx,
-                                initializer=_worker_init, initargs=(q,))
-    try:
-        remaining = {ex.submit(_worker_trials, unit, job) for unit in units}
-        while remaining:
-            finished, remaining = cf.wait(remaining, timeout=0.25)
-            drain()
-            for f in finished:
-                if f.cancelled():
-                    continue
-                exc = f.exception()
-                if exc is not None:   # the worker process itself died
-                    failures["error"].append({"file": "(worker process)", "traceback": "".join(
-                        traceback.format_exception(type(exc), exc, exc.__traceback__))})
-                    continue
-                for kind, payload in f.result():
-                    once(kind, payload)
-            if failures["bad_input"] or failures["error"]:
-                for f in remaining:
-                    f.cancel()
-    finally:
-        ex.shutdown(wait=True, cancel_futures=True)
-    drain()
+        if bool(meta.get("gh_calibration")) != bool(calibrate):
+            return "foreign", "calibrated otherwise (--calibrate-shoulder)", s
+        if model is not None and meta.get("participant_model") != model:
+            return "foreign", "another participant model", s
+    elif meta.get("patient") != patient or bool(study.get("calibrated_twin")) != spec.calibrate:
+        return "foreign", "another patient or calibration", s
+    return "keep", "", s
 
 
 # --------------------------------------------------------------------------- the command
@@ -519,6 +298,7 @@ class StudySpec:
     jobs: int = 1
     patients: int = 0
     calibrate_shoulder: bool = False    # the participants' trials (a patient's raw trials never are)
+    redo: bool = False                  # run every planned trial again, the old files set aside
 
 
 def _command_line(args):
@@ -529,29 +309,24 @@ def _command_line(args):
         parts[4:4] = ["--patients", str(args.patients)]
     if getattr(args, "calibrate_shoulder", False):
         parts.append("--calibrate-shoulder")
+    if getattr(args, "redo", False):
+        parts.append("--redo")
     return " ".join(parts)
 
 
-def run_study(args, stream=None):
-    """``bullet-therapy study``: run (or resume) a simulated study; returns the exit status.
-
-    ``args``: a `StudySpec`.
-    Bad usage raises `cli.UsageError` / `errors.BadInput` (the CLI turns them into one line
-    and exit 2). Prints one summary line on stdout; progress and notes go to ``stream``
-    (stderr).
-    """
-    err = stream or sys.stderr
+def _check_usage(args):
+    """The options, checked before anything touches the folder; returns them normalised."""
     n = int(args.participants or 0)
     n_patients = int(getattr(args, "patients", 0) or 0)
     k = int(args.repetitions)
-    seed = int(getattr(args, "seed", 0) or 0)
     side = getattr(args, "side", "left") or "left"
-    jobs = max(1, int(getattr(args, "jobs", 1) or 1))
-    calibrate = bool(getattr(args, "calibrate_shoulder", False))
-    audio = _resolve_study_audio(getattr(args, "audio", "none") or "none")
     if n < 0 or n_patients < 0 or (n < 1 and n_patients < 1):
         raise UsageError("bullet-therapy study: --participants / --patients: give at least one participant "
                          "or patient (each a whole number >= 0)")
+    for name, value in (("--participants", n), ("--patients", n_patients)):
+        if value > MAX_PEOPLE:
+            raise UsageError(f"bullet-therapy study: {name} {value}: at most {MAX_PEOPLE:,} in one study "
+                             "(run larger cohorts as several studies, each in its own --out)")
     if k < 1:
         raise UsageError("bullet-therapy study: --repetitions must be >= 1")
     if n_patients and k >= CALIBRATED_RUN_OFFSET:
@@ -559,68 +334,71 @@ def run_study(args, stream=None):
                          f"--patients (calibrated twins are runs {CALIBRATED_RUN_OFFSET + 1} and up)")
     if side not in ("left", "right"):
         raise UsageError(f"bullet-therapy study: --side: expected left or right, got {side!r}")
-    tasks = _load_tasks(args.tasks)
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"bullet-therapy study: --out: {out} exists and is not a folder")
-    out.mkdir(parents=True, exist_ok=True)
+    audio = _resolve_study_audio(getattr(args, "audio", "none") or "none")
+    return n, n_patients, k, side, audio
 
-    cohort = Cohort(seed)
-    manifest = read_manifest(out)
-    width = _id_width(n, manifest)
-    plan = plan_study(n, k, tasks, seed, width)
-    drawn = study_patients(n_patients, seed, tasks)
-    patients = {p.name: p.to_dict() for p in drawn}
-    plan += plan_patients(drawn, k, tasks, seed)
-    models = {}
-    for spec in plan:
-        if spec.patient is None and spec.participant not in models:
-            models[spec.participant] = cohort.model(spec.index).to_dict()
 
-    if manifest is not None:
-        old = manifest.get("options", {})
-        for key, value in (("seed", seed), ("side", side)):
-            if key in old and old[key] != value:
-                raise UsageError(f"bullet-therapy study: {out} holds a study run with --{key} {old[key]}; "
-                                 f"use the same --{key} to resume it, or another --out")
-        for pid, rec in manifest.get("participants", {}).items():
-            if pid in models and rec.get("model") != models[pid]:
-                raise UsageError(f"bullet-therapy study: {out}: participant {pid} was simulated with another "
-                                 f"participant model (bullet_therapy {manifest.get('version', '?')}); "
-                                 "use another --out")
-        for pid, rec in manifest.get("patients", {}).items():
-            if pid in patients and rec.get("patient") != patients[pid]:
-                raise UsageError(f"bullet-therapy study: {out}: patient {pid} was drawn otherwise (another "
-                                 f"--tasks, or bullet_therapy {manifest.get('version', '?')}); use the same "
-                                 "--tasks to resume it, or another --out")
-    else:
-        manifest = {"schema": MANIFEST_SCHEMA, "created_at": _now(), "participants": {}, "trials": {},
-                    "invocations": []}
-    options = {"participants": n, "repetitions": k, "tasks": [name for name, _ in tasks],
-               "seed": seed, "audio": audio, "side": side, "jobs": jobs}
-    if calibrate:
-        options["calibrate_shoulder"] = True
+def _old_task_hashes(manifest):
+    if "task_sha256" in manifest:
+        return dict(manifest["task_sha256"])
+    return {e.get("label"): e.get("task_sha256") for e in manifest.get("trials", {}).values()
+            if isinstance(e, dict) and e.get("label")}
+
+
+def _refuse_changes(out, manifest, options, hashes, models, patients):
+    """A resume with a changed trial option is refused before anything moves, naming it."""
+    old = manifest.get("options", {})
+    how = "; use the same to resume it, --redo to run it again with the new one, or another --out"
+    for key in ("seed", "side", "audio"):
+        if key in old and old[key] != options[key]:
+            raise UsageError(f"bullet-therapy study: {out} holds a study run with --{key} {old[key]}{how}")
+    was = bool(old.get("calibrate_shoulder", False))
+    if was != bool(options.get("calibrate_shoulder", False)):
+        raise UsageError(f"bullet-therapy study: {out} holds a study run {'with' if was else 'without'} "
+                         f"--calibrate-shoulder{how}")
+    for label, sha in _old_task_hashes(manifest).items():
+        if label in hashes and sha and hashes[label] != sha:
+            raise UsageError(f"bullet-therapy study: --tasks: task {label}'s definition differs from the one "
+                             f"{out} was run with{how}")
+    version = manifest.get("version", "?")
+    for pid, rec in manifest.get("participants", {}).items():
+        if pid in models and rec.get("model") != models[pid]:
+            raise UsageError(f"bullet-therapy study: {out}: participant {pid} was simulated with another "
+                             f"participant model (bullet_therapy {version}); use --redo or another --out")
+    for pid, rec in manifest.get("patients", {}).items():
+        if pid in patients and rec.get("patient") != patients[pid]:
+            raise UsageError(f"bullet-therapy study: {out}: --patients: patient {pid} was drawn otherwise "
+                             f"(another --tasks, or bullet_therapy {version}); use the same --tasks to resume "
+                             "it, --redo, or another --out")
+
+
+def _new_plan(manifest, args, options, hashes, cohort, plan, models, patients, seed):
+    """``study.json``'s content for this run (the old one's participants and patients kept)."""
     seeds = ("trial seed = bullet_therapy.study.trial_seed(seed, participant, task label, "
              "repetition); participant model = bullet_therapy.participant.Cohort(seed).model(participant)")
-    if n_patients:
-        options["patients"] = n_patients
-        seeds += ("; patients = bullet_therapy.study.study_patients(n, seed, tasks); a patient's trial seed = "
-                  "bullet_therapy.study.patient_trial_seed(seed, patient, task label, repetition), its "
-                  f"calibrated twin (run {CALIBRATED_RUN_OFFSET} + repetition) the same seed")
-        manifest["patient_cohort"] = COHORT.to_dict()
-    manifest.update({
-        "version": __version__, "updated_at": _now(), "command": _command_line(args),
-        "options": options, "population": cohort.population.to_dict(), "seeds": seeds,
-    })
-    manifest.setdefault("invocations", []).append({"at": _now(), "command": _command_line(args)})
+    new = {"schema": MANIFEST_SCHEMA, "created_at": (manifest or {}).get("created_at") or _now(),
+           "version": __version__, "command": _command_line(args), "options": options,
+           "task_sha256": {**(manifest or {}).get("task_sha256", {}), **hashes},
+           "population": cohort.population.to_dict(), "seeds": seeds,
+           "participants": dict((manifest or {}).get("participants", {}))}
+    if patients:
+        new["seeds"] += ("; patients = bullet_therapy.study.study_patients(n, seed, tasks); a patient's trial "
+                         "seed = bullet_therapy.study.patient_trial_seed(seed, patient, task label, repetition), "
+                         f"its calibrated twin (run {CALIBRATED_RUN_OFFSET} + repetition) the same seed")
+        new["patient_cohort"] = COHORT.to_dict()
+    if patients or (manifest or {}).get("patients"):
+        new["patients"] = dict((manifest or {}).get("patients", {}))
     for spec in plan:
-        if spec.patient is None and spec.participant not in manifest["participants"]:
-            manifest["participants"][spec.participant] = {
-                "index": spec.index, "seed": participant_seed(seed, spec.index),
-                "model": models[spec.participant]}
+        if spec.patient is None and spec.participant not in new["participants"]:
+            new["participants"][spec.participant] = {
+                "index": spec.index, "seed": participant_seed(seed, spec.index), "model": models[spec.participant]}
     for index, (pid, patient) in enumerate(patients.items(), start=1):
-        manifest.setdefault("patients", {}).setdefault(pid, {
-            "index": index, "file": f"{PATIENTS_DIR}/{pid}.json", "patient": patient})
+        new["patients"].setdefault(pid, {"index": index, "file": f"{PATIENTS_DIR}/{pid}.json", "patient": patient})
+    return new
+
+
+def _write_patients(out, patients):
+    for pid, patient in patients.items():
         # the file the trials read: (re)written when missing or not the patient drawn
         pfile = out / PATIENTS_DIR / f"{pid}.json"
         text = json.dumps(patient, indent=1) + "\n"
@@ -631,59 +409,170 @@ def run_study(args, stream=None):
         if not same:
             pfile.parent.mkdir(parents=True, exist_ok=True)
             write_atomic(pfile, text)
-    trials = manifest["trials"]
 
-    # What is already done, what must be (re)done.
-    pending, kept = [], 0
+
+def _triage(out, plan, patients, models, calibrate, redo, log, trials, err):
+    """Which planned trials run: each file kept, set aside (and run) or left as it is.
+    Returns ``(pending, kept, occupied)``."""
+    from .journal import journal_in_use
+    from .study_workers import trial_entry
+
+    pending, kept, occupied = [], 0, 0
     for spec in plan:
-        reason = _check_existing(out, spec, trials, patients.get(spec.participant) if spec.patient else None,
-                                 calibrate)
-        if reason is None:
-            kept += 1
-            continue
         path = out / spec.rel_path
-        if reason != "missing":
-            moved = _aside(path)
+        journal = path.with_suffix(".journal")
+        if journal.exists():
+            if journal_in_use(journal):
+                raise UsageError(f"bullet-therapy study: {journal}: a live process writes it (outside the "
+                                 "study folder's lock); let it end first")
+            moved = set_aside(journal, "broken")
+            print(f"study: {journal}: left by a run that did not finish; moved to {moved.name}, "
+                  "running the trial again", file=err)
+        if redo and path.exists():
+            moved = set_aside(path, "redo")
+            print(f"study: --redo: {path} set aside as {moved.name}", file=err)
+        action, reason, s = check_existing(out, spec, patients.get(spec.participant) if spec.patient else None,
+                                           calibrate, models.get(spec.participant))
+        if action == "keep":
+            kept += 1
+            entry = trials.get(spec.rel_path)
+            if entry is None or entry.get("status") != "done":    # a file the log missed (a kill)
+                entry = trial_entry(spec, path, s.arrays, s.metadata)
+                log.append(entry)
+                trials[spec.rel_path] = entry
+            continue
+        if action == "foreign":
+            occupied += 1
+            print(f"study: {path}: a valid trial that is {reason}: kept as it is; the planned trial is not "
+                  "run (move the file away to run it)", file=err)
+            continue
+        if action in ("broken", "rerun"):
+            moved = set_aside(path, "broken" if action == "broken" else "interrupted")
             print(f"study: {path}: {reason}; moved to {moved.name}, running it again", file=err)
-        trials[spec.rel_path] = {**spec.to_dict(), "file": spec.rel_path, "status": "pending"}
         pending.append(spec)
-    _write_json_atomic(out / MANIFEST_NAME, manifest)
+    return pending, kept, occupied
 
-    by_participant = {}
-    for spec in pending:
-        by_participant.setdefault(spec.participant, []).append(spec)
-    job = {"out": str(out), "side": side, "audio": audio, "seed": seed, "models": models,
-           "calibrate_shoulder": calibrate}
 
-    bar = ProgressBar("study", len(plan), " trials", stream=err)
-    done = kept
-    bar.update(done)
-    wall0 = time.perf_counter()
-    failures = {"bad_input": [], "error": []}
+def run_study(args, stream=None):
+    """``bullet-therapy study``: run (or resume) a simulated study; returns the exit status.
 
-    def handle(kind, payload):
-        nonlocal done
-        if kind == "done":
-            trials[payload["file"]] = payload
-            done += 1
-            manifest["updated_at"] = _now()
-            _write_json_atomic(out / MANIFEST_NAME, manifest)
-            bar.update(done)
-        else:
-            if payload["file"] in trials:
-                trials[payload["file"]]["status"] = "failed"
-            failures[kind].append(payload)
-            _write_json_atomic(out / MANIFEST_NAME, manifest)
+    ``args``: a `StudySpec`.
+    Bad usage raises `cli.UsageError` / `errors.BadInput` (the CLI turns them into one line
+    and exit 2), among them a folder another live process writes (`study_lock.LockHeld`).
+    Prints one summary line on stdout; progress and notes go to ``stream`` (stderr).
+    """
+    from .study_lock import acquire
 
-    if by_participant:
-        if jobs == 1 or len(pending) == 1:
-            for specs in by_participant.values():
-                _run_participant(specs, job, handle)
-                if failures["bad_input"] or failures["error"]:
-                    break
-        else:
-            _run_pool(by_participant, job, jobs, handle, failures)
-    bar.close()
+    err = stream or sys.stderr
+    n, n_patients, k, side, audio = _check_usage(args)
+    tasks = _load_tasks(args.tasks)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"bullet-therapy study: --out: {out} exists and is not a folder")
+    out.mkdir(parents=True, exist_ok=True)
+    lock = acquire(out, "study", stream=err)
+    try:
+        return _run_locked(args, out, n, n_patients, k, side, audio, tasks, lock, err)
+    finally:
+        lock.release()
+
+
+def _run_locked(args, out, n, n_patients, k, side, audio, tasks, lock, err):
+    from .study_workers import StopFlag, run_in_process, run_pool, shared_stop
+    from . import study_workers
+    from .trial import interrupts_end
+
+    seed = int(getattr(args, "seed", 0) or 0)
+    jobs = max(1, int(getattr(args, "jobs", 1) or 1))
+    calibrate = bool(getattr(args, "calibrate_shoulder", False))
+    redo = bool(getattr(args, "redo", False))
+    cohort = Cohort(seed)
+    manifest = read_manifest(out)
+    width = _id_width(n, None if redo else manifest)
+    plan = plan_study(n, k, tasks, seed, width)
+    drawn = study_patients(n_patients, seed, tasks)
+    patients = {p.name: p.to_dict() for p in drawn}
+    plan += plan_patients(drawn, k, tasks, seed)
+    models = {}
+    for spec in plan:
+        if spec.patient is None and spec.participant not in models:
+            models[spec.participant] = cohort.model(spec.index).to_dict()
+    options = {"participants": n, "repetitions": k, "tasks": [name for name, _ in tasks],
+               "seed": seed, "audio": audio, "side": side}
+    if calibrate:
+        options["calibrate_shoulder"] = True
+    if n_patients:
+        options["patients"] = n_patients
+    hashes = {spec.label: spec.task_sha256 for spec in plan}
+    if manifest is not None and not redo:
+        _refuse_changes(out, manifest, options, hashes, models, patients)
+
+    # Nothing has moved so far; from here on the folder is changed (under the lock).
+    if manifest is not None and redo:
+        for name in (MANIFEST_NAME, LOG_NAME):
+            if (out / name).exists():
+                moved = set_aside(out / name, "redo")
+                print(f"study: --redo: {out / name} set aside as {moved.name}", file=err)
+        manifest = None
+    log = StudyLog(out)
+    try:
+        if manifest is not None and manifest.get("schema") == OLD_SCHEMA:
+            kept_as = convert_old(out, read_plan(out), log)
+            print(f"study: {out / MANIFEST_NAME}: made by an earlier version; its trials are now lines of "
+                  f"{LOG_NAME}, the old file is kept as {kept_as.name}", file=err)
+        new = _new_plan(manifest, args, options, hashes, cohort, plan, models, patients, seed)
+        old = read_plan(out)
+        if old is None or {k_: v for k_, v in old.items() if k_ != "command"} != \
+                {k_: v for k_, v in new.items() if k_ != "command"}:
+            write_plan(out, new)
+        log.invocation(_command_line(args), __version__)
+        _write_patients(out, patients)
+        trials = dict((manifest or {}).get("trials", {}))
+        pending, kept, occupied = _triage(out, plan, patients, models, calibrate, redo, log, trials, err)
+
+        job = {"out": str(out), "side": side, "audio": audio, "seed": seed, "models": models,
+               "calibrate_shoulder": calibrate, "twin_offset": CALIBRATED_RUN_OFFSET, "lock": lock.info}
+        bar = ProgressBar("study", len(plan), " trials", stream=err, each_item=True)
+        done = kept + occupied
+        bar.update(done)
+        wall0 = time.perf_counter()
+        failures = {"bad_input": [], "error": []}
+        ran, interrupted = [], []
+
+        def handle(kind, payload):
+            nonlocal done
+            if kind == "done":
+                log.append(payload)
+                trials[payload["file"]] = payload
+                ran.append(payload["file"])
+                if payload.get("status") == "interrupted":
+                    interrupted.append(payload["file"])
+                done += 1
+                bar.update(done)
+            elif kind in failures:
+                log.append({"file": payload["file"], "status": "failed", "finished_at": _now()})
+                failures[kind].append(payload)
+
+        pool = jobs > 1 and len(pending) > 1
+        stop = shared_stop() if pool else StopFlag()
+
+        def on_signal(name):
+            if not stop.value:
+                stop.value = int(signal.Signals[name])
+
+        with interrupts_end(on_signal):
+            if pool:
+                run_pool([[spec] for spec in pending], job, jobs, handle, failures, stop,
+                         lambda: bar.update(done))
+            elif pending:
+                study_workers._STOP, study_workers._TICK = stop, lambda: bar.update(done)
+                try:
+                    run_in_process(pending, job, handle)
+                finally:
+                    study_workers._STOP = study_workers._TICK = None
+        bar.close()
+    finally:
+        log.close()
     wall = time.perf_counter() - wall0
 
     if failures["bad_input"]:
@@ -694,10 +583,16 @@ def run_study(args, stream=None):
             print(f"study: {f['file']}: internal error:\n{f['traceback']}", file=err, end="")
         print("bullet-therapy: internal error (a bug: please report it with the lines above)", file=err)
         return EXIT_INTERNAL
-    ran = len(pending)
     who = f"{n} participant(s)" + (f" and {n_patients} patient(s)" if n_patients else "")
-    failed = sum(trials[s.rel_path].get("status") == "calibration_failed" for s in pending)
+    failed = sum(trials.get(f, {}).get("status") == "calibration_failed" for f in ran)
     note = f", {failed} calibrated twin(s) whose calibration was refused" if failed else ""
-    print(f"{out}: {len(plan)} trials of {who} ({ran} run, {kept} kept{note}) in {wall:.1f} s; "
+    note += f", {occupied} planned name(s) held by another trial" if occupied else ""
+    print(f"{out}: {len(plan)} trials of {who} ({len(ran)} run, {kept} kept{note}) in {wall:.1f} s; "
           f"manifest {out / MANIFEST_NAME}")
+    if stop.value:
+        name = signal.Signals(stop.value).name
+        left = len(pending) - len(ran)
+        print(f"study: {name}: stopped handing out trials; {len(ran)} saved this run ({len(interrupted)} cut "
+              f"short, run again on resume), {left} not run; the same command resumes", file=err)
+        return EXIT_SIGINT if name == "SIGINT" else EXIT_SIGTERM
     return EXIT_OK

@@ -211,10 +211,24 @@ class Trial:
         keyboard and slider); ``sink``: an audio sink instead of the one ``spec.audio`` names.
         Raises BadInput (one line) for anything wrong before the trial runs.
         """
+        from .study_lock import acquire_for
+
+        # into a study folder: its one writer (refused while another live process writes
+        # there, before even the write test touches the folder)
+        lock = acquire_for(spec.out, f"trial {spec.participant}")
+        try:
+            out = check_out_dir(spec.out)
+            return cls._open(spec, out, lock, source, sink, accelerated_audio_note)
+        except BaseException:
+            if lock is not None:
+                lock.release()
+            raise
+
+    @classmethod
+    def _open(cls, spec, out, lock, source, sink, accelerated_audio_note):
         from .session import SessionConfig, TrialLoop
         from .tasks import limit_task, load_task, parse_rom
 
-        out = check_out_dir(spec.out)
         task = load_task(spec.task)
         if spec.rom is not None:
             task = limit_task(task, parse_rom(spec.rom), f"the operator's limits (--rom {spec.rom})")
@@ -280,7 +294,7 @@ class Trial:
             world = TherapyWorld(side=spec.side, gui=spec.pybullet_gui, seed=0, human=human,
                                  panels=spec.pybullet_panels, renderer=spec.renderer)
             opened.append(world)
-            loop = TrialLoop(task, world, source, config, audio=sink, recorder=JournalRecorder(out))
+            loop = TrialLoop(task, world, source, config, audio=sink, recorder=JournalRecorder(out, lock))
         except BaseException:
             for part in reversed(opened):
                 _close_quietly(part)
@@ -564,8 +578,9 @@ class JournalRecorder:
     (`bullet_therapy.journal`), at least every second of session time, so that a kill loses
     about a second. The loop hands it what it logged; it owns the file."""
 
-    def __init__(self, out):
+    def __init__(self, out, lock=None):
         self.out = Path(out)
+        self.lock = lock                 # the study folder's (`study_lock`), given back on close
         self.journal = None
         self._done = [0, 0, 0]           # samples, onsets, events already written
 
@@ -594,7 +609,11 @@ class JournalRecorder:
         self._done = done
 
     def close(self, remove=False):
-        if self.journal is not None:
-            self.journal.close(remove=remove)
+        try:
+            if self.journal is not None:
+                self.journal.close(remove=remove)
+        finally:
+            if self.lock is not None:
+                self.lock.release()
 
 

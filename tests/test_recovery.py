@@ -211,7 +211,8 @@ def tiny(tmp_path_factory):
 def test_the_study_draws_writes_and_lists_the_patient(tiny, capsys):
     spec, out, _, _ = tiny
     names = sorted(p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file())
-    assert names == ["patients/P01.json", "study.json", "sub-01/sub-01_task-fam_run-1.npz",
+    assert names == [".lock", "patients/P01.json", "study.json", "study.jsonl",
+                     "sub-01/sub-01_task-fam_run-1.npz",
                      "sub-01/sub-01_task-short_run-1.npz", "sub-P01/sub-P01_task-fam_run-1.npz",
                      "sub-P01/sub-P01_task-short_run-1.npz", "sub-P01/sub-P01_task-short_run-101.npz"]
     m = read_manifest(out)

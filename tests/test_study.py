@@ -1,6 +1,7 @@
 """The study runner end to end (a real, small cohort through the command line and then the
 analysis), its seeds, its manifest and resuming after damage."""
 
+import json
 import os
 import shutil
 import subprocess
@@ -41,11 +42,20 @@ def test_study_writes_bids_files_and_a_manifest(study):
     assert len(r.stdout.strip().splitlines()) == 1 and "4 trials" in r.stdout
     assert "study [" in r.stderr and "100%" in r.stderr          # the progress bar
     names = sorted(p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file())
-    assert names == ["study.json", "sub-01/sub-01_task-A_run-1.npz", "sub-01/sub-01_task-fam_run-1.npz",
-                     "sub-02/sub-02_task-A_run-1.npz", "sub-02/sub-02_task-fam_run-1.npz"]
+    assert names == [".lock", "study.json", "study.jsonl", "sub-01/sub-01_task-A_run-1.npz",
+                     "sub-01/sub-01_task-fam_run-1.npz", "sub-02/sub-02_task-A_run-1.npz",
+                     "sub-02/sub-02_task-fam_run-1.npz"]
+    assert (out / ".lock").read_text() == "released\n"            # a clean exit
     m = read_manifest(out)
     assert m["options"] == {"participants": 2, "repetitions": 1, "tasks": ["A"], "seed": 7,
-                            "audio": "none", "side": "left", "jobs": 2}
+                            "audio": "none", "side": "left"}
+    assert "trials" not in json.loads((out / "study.json").read_text())   # the plan only
+    lines = [json.loads(x) for x in (out / "study.jsonl").read_text().splitlines()]
+    assert sorted(x["file"] for x in lines if "file" in x) == names[3:]     # one line per trial
+    assert [x["invocation"]["command"] for x in lines if "invocation" in x] == [
+        f"bullet-therapy study --participants 2 --repetitions 1 --tasks A --out {out} --seed 7 "
+        "--audio none --side left --jobs 2"]
+    assert "4/4 trials" in r.stderr and "4.0" not in r.stderr        # whole trials
     for pid, k in (("01", 1), ("02", 2)):
         assert m["participants"][pid]["model"] == Cohort(7).model(k).to_dict()
         for label in ("fam", "A"):
@@ -167,7 +177,6 @@ def test_trials_handed_out_one_at_a_time_give_the_files_of_one_process(tmp_path)
     """--jobs 2 hands out single trials (a participant's trials may run side by side): three
     participants give the very arrays --jobs 1 gives, file by file, and the same manifest
     entries (only times differ)."""
-    import json
 
     task = tmp_path / "tiny.json"
     task.write_text(json.dumps({"name": "tiny", "start_deg": [0, 40, 90], "speed_deg_s": 6.0,

@@ -9,11 +9,19 @@ The steps and the file names are those of the headless study (`bullet_therapy.st
 
 so that ``bullet-therapy analyze <out>`` reads a study made in the GUI like a simulated one.
 
-A step is *done* when its file exists and reads back (`session_file.read_session`); the next
-step is always the first one not done, so re-opening the protocol for a participant resumes
-where they stopped and never overwrites a file. A file at a step's name that does not read
-back, and a journal left there by a trial cut short, are renamed aside (``<name>.broken``,
-``.broken-2``, ...) before the step runs again: nothing is deleted.
+A step is *done* when its file exists, reads back (`session_file.read_session`) and did not
+end by a signal or a crash (`trial_end.needs_rerun`: a trial ended by a protective stop, a
+hold limit or a held region is done, though incomplete; the operator window's stop dialog
+still offers to repeat it). The next step is always the first one not done, so re-opening the
+protocol for a participant resumes where they stopped and never overwrites a file. Before a
+step runs again, a file at its name that does not read back is renamed ``<name>.broken``
+(``.broken-2``, ...), one cut short by a signal or a crash ``<name>.interrupted``, and a
+journal left there by a trial cut short ``<name>.journal.broken``: nothing is deleted.
+
+In a study folder (``<out>`` or its parent holds ``study.json``) the protocol is the folder's
+one writer: it holds ``<out>/.lock`` (`bullet_therapy.study_lock`) from its creation until
+`Protocol.close` (or until it is dropped), and is refused (`BadInput`, one line naming the
+holder) while another live process writes there.
 
 Plain Python, no Tk: the operator window (`gui.operator_window.OperatorApp`) shows the steps
 and runs each one as an ordinary trial.
@@ -21,7 +29,7 @@ and runs each one as an ordinary trial.
 
 from __future__ import annotations
 
-import os
+import weakref
 import zlib
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,8 +38,11 @@ from bullet_therapy.errors import BadInput
 from bullet_therapy.journal import SUFFIX as JOURNAL_SUFFIX
 from bullet_therapy.session_file import SessionFileError, read_session, sanitize_label, session_path
 from bullet_therapy.study import FAMILIARISATION, trial_seed
+from bullet_therapy.study_lock import acquire_for
+from bullet_therapy.study_manifest import set_aside
+from bullet_therapy.trial_end import needs_rerun
 
-__all__ = ["DEFAULT_TASKS", "DEFAULT_REPETITIONS", "Step", "Protocol", "set_aside"]
+__all__ = ["DEFAULT_TASKS", "DEFAULT_REPETITIONS", "Step", "Protocol", "set_aside"]   # set_aside: study_manifest's
 
 DEFAULT_TASKS = (FAMILIARISATION, "A", "B", "C")
 DEFAULT_REPETITIONS = 5
@@ -55,18 +66,6 @@ class Step:
         if self.familiarisation:
             return f"familiarisation (task {self.label})"
         return f"task {self.label}, repetition {self.run} of {self.repetitions}"
-
-
-def set_aside(path, suffix="broken"):
-    """Rename ``path`` to ``<name>.<suffix>`` (or ``.<suffix>-2``, ...), never over another
-    file; returns the new path."""
-    path = Path(path)
-    for k in range(1, 10000):
-        target = path.with_name(f"{path.name}.{suffix}" + ("" if k == 1 else f"-{k}"))
-        if not target.exists() and not target.is_symlink():
-            os.rename(path, target)
-            return target
-    raise OSError(f"{path}: no free name to set it aside")
 
 
 def _participant_number(pid):
@@ -124,28 +123,37 @@ class Protocol:
                                   session_path(self.sub_dir, self.participant, label, run),
                                   trial_seed(self.seed, number, label, run)))
         self.steps = tuple(steps)
-        self._valid = {}              # path -> (mtime_ns, size) of a file that read back
+        self._valid = {}              # path -> (mtime_ns, size, rerun) of a file that read back
+        self._lock = None             # the study folder's lock (`lock`)
+        self.lock()                   # refused here, where the window reports a BadInput
 
     def __len__(self):
         return len(self.steps)
 
     # -- what is done ---------------------------------------------------------------------
     def is_done(self, step):
-        """Its file exists and reads back (checked once per version of the file)."""
+        """Its file exists, reads back and was not cut short by a signal or a crash (checked
+        once per version of the file)."""
+        return self._state(step) == "done"
+
+    def _state(self, step):
+        """``missing``, ``broken`` (does not read back), ``rerun`` (a signal or a crash ended
+        it) or ``done``."""
         path = step.path
         try:
             st = path.stat()
         except OSError:
-            return False
+            return "missing"
         key = (st.st_mtime_ns, st.st_size)
-        if self._valid.get(path) == key:
-            return True
+        known = self._valid.get(path)
+        if known is not None and known[:2] == key:
+            return known[2]
         try:
-            read_session(path)
+            state = "rerun" if needs_rerun(read_session(path).metadata) else "done"
         except SessionFileError:
-            return False
-        self._valid[path] = key
-        return True
+            return "broken"
+        self._valid[path] = (*key, state)
+        return state
 
     def done(self):
         """The steps done, in protocol order."""
@@ -161,17 +169,41 @@ class Protocol:
 
     # -- before a step runs ---------------------------------------------------------------
     def prepare(self, step):
-        """Make the step's file name free: a file there that does not read back and a journal
-        left by a trial cut short are renamed aside. Returns one note per file moved."""
+        """Make the step's file name free: a file there that does not read back or that a
+        signal or a crash cut short, and a journal left by a trial cut short, are renamed
+        aside. In a study folder, first hold its lock (`lock`). Returns one note per file
+        moved."""
+        self.lock()
         notes = []
-        if step.path.exists() and not self.is_done(step):
+        state = self._state(step)
+        if state == "broken" and step.path.exists():
             moved = set_aside(step.path)
             notes.append(f"{step.path.name} did not read back: kept as {moved.name}")
+        elif state == "rerun":
+            moved = set_aside(step.path, "interrupted")
+            notes.append(f"{step.path.name} was cut short (a signal or a crash): kept as {moved.name}")
         journal = step.path.with_suffix(JOURNAL_SUFFIX)
         if journal.exists():
             moved = set_aside(journal)
             notes.append(f"{journal.name} (a trial cut short, not assembled) kept as {moved.name}")
         return notes
+
+    def lock(self):
+        """Hold the study folder's lock while the protocol writes there (nothing outside a
+        study folder). Raises `BadInput` (one line naming the holder) when another live
+        process writes there."""
+        if self._lock is None:
+            self._lock = acquire_for(self.out_dir, f"GUI protocol sub-{self.participant}")
+            if self._lock is not None:
+                # dropped without close(): the lock goes with the object
+                self._finalizer = weakref.finalize(self, self._lock.release)
+        return self._lock
+
+    def close(self):
+        """Give the study folder's lock back (the protocol ended or was left)."""
+        if self._lock is not None:
+            self._lock.release()
+            self._lock = None
 
     def metadata(self, step):
         """What a step's session file records about the protocol (``metadata["protocol"]``)."""
