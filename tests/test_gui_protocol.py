@@ -297,3 +297,39 @@ def test_with_autostart_a_protective_stop_ends_the_protocol_without_a_dialog(
     assert sorted(f.name for f in (tmp_path / "runs" / "sub-P4").iterdir()) == [
         "sub-P4_task-fam_run-1.npz", "sub-P4_task-up_run-1.npz"]
     assert not list((tmp_path / "runs").glob("*.npz"))       # --autostart's task never ran
+
+
+def _real_trial(task, out, participant, run, end):
+    """A real trial of ``task`` (the simulated participant) ended at 0.3 s by ``end(trial)``."""
+    from bullet_therapy.trial import Trial, TrialSpec
+
+    trial = Trial.open(TrialSpec(task=task, participant=participant, run=run, out=str(out), audio="none"))
+    try:
+        trial.begin()
+        trial.run(lambda f: trial.loop.t > 0.3 and end(trial))
+        return trial.save().path
+    finally:
+        trial.close()
+
+
+def test_a_step_cut_short_by_a_signal_is_rerun_and_a_stopped_one_is_done(tmp_path, short_tasks):
+    """No display needed: the protocol's rule is resume's (`trial_end.needs_rerun`)."""
+    from bullet_therapy.gui.protocol import Protocol
+    from bullet_therapy.session_file import read_session
+    from bullet_therapy.trial_end import ended_by
+
+    fam, up, _ = short_tasks
+    p = Protocol("P5", tmp_path, (fam, up), repetitions=2)
+    first, second, third = p.steps
+    cut = _real_trial(fam, p.sub_dir, "P5", 1, lambda t: t.interrupt("SIGTERM"))
+    stopped = _real_trial(up, p.sub_dir, "P5", 1, lambda t: t.loop.protective_stop("test"))
+    assert (cut, stopped) == (first.path, second.path)
+    assert ended_by(read_session(cut).metadata) == "signal"
+    # the stopped step counts as done (incomplete); the one a signal cut short does not
+    assert not p.is_done(first) and p.is_done(second) and p.next_step() == first
+    assert p.progress() == (1, 3)
+    notes = p.prepare(first)
+    assert len(notes) == 1 and "cut short" in notes[0] and not first.path.exists()
+    assert (p.sub_dir / f"{first.path.name}.interrupted").exists()      # set aside, never deleted
+    assert p.prepare(second) == [] and second.path.exists()            # a done step is left alone
+    p.close()
