@@ -12,54 +12,12 @@ import time
 from pathlib import Path
 
 import pytest
+from study_helpers import ROOT, TINY, lock_info, run, start, wait_for
 
 from bullet_therapy.errors import BadInput
 from bullet_therapy.session_file import read_session
 from bullet_therapy.study import read_manifest
 from bullet_therapy.trial_end import ended_by
-
-ROOT = Path(__file__).resolve().parent.parent
-#: A 2 s task through a cloud: a study trial of it takes about a second.
-TINY = {"name": "tiny", "start_deg": [0, 40, 90], "speed_deg_s": 6.0,
-        "waypoints_deg": [[0, 40, 90], [0, 52, 90]],
-        "clouds": [{"center_deg": [0, 46, 90], "intensity": 0.8}]}
-
-
-def _cmd(*args):
-    return [sys.executable, str(ROOT / "run_app.py"), *args]
-
-
-def _env():
-    return {k: v for k, v in os.environ.items() if k != "DISPLAY"}
-
-
-def run(*args, timeout=120):
-    return subprocess.run(_cmd(*args), cwd=ROOT, capture_output=True, text=True, timeout=timeout, env=_env())
-
-
-def start(*args):
-    return subprocess.Popen(_cmd(*args), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=_env())
-
-
-def wait_for(what, timeout=60.0, proc=None):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        got = what()
-        if got:
-            return got
-        if proc is not None and proc.poll() is not None:
-            raise AssertionError(f"the process ended first: {proc.stderr.read()[-2000:]}")
-        time.sleep(0.02)
-    raise AssertionError("timed out")
-
-
-def lock_info(out):
-    try:
-        return json.loads((out / ".lock").read_text())
-    except (OSError, ValueError):
-        return None
-
 
 @pytest.fixture
 def tiny(tmp_path):

@@ -4,16 +4,13 @@ resumes, the bound, SIGTERM, an unplanned trial at a planned name, the progress 
 
 import io
 import json
-import os
 import shutil
 import signal
-import subprocess
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
+from study_helpers import TINY, run, start, wait_for
 
 from bullet_therapy.progress import ProgressBar
 from bullet_therapy.session_file import read_session
@@ -21,17 +18,7 @@ from bullet_therapy.study import read_manifest
 from bullet_therapy.study_manifest import LOG_NAME, MANIFEST_NAME, OLD_SCHEMA, read_study
 from bullet_therapy.trial_end import ended_by
 
-ROOT = Path(__file__).resolve().parent.parent
-TINY = {"name": "tiny", "start_deg": [0, 40, 90], "speed_deg_s": 6.0,
-        "waypoints_deg": [[0, 40, 90], [0, 52, 90]],
-        "clouds": [{"center_deg": [0, 46, 90], "intensity": 0.8}]}
 PLANNED = ["sub-01/sub-01_task-fam_run-1.npz", "sub-01/sub-01_task-tiny_run-1.npz"]
-
-
-def run(*args, timeout=120):
-    env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
-    return subprocess.run([sys.executable, str(ROOT / "run_app.py"), *args], cwd=ROOT, capture_output=True,
-                          text=True, timeout=timeout, env=env)
 
 
 @pytest.fixture(scope="module")
@@ -89,24 +76,25 @@ def test_a_changed_task_definition_is_refused(copy):
 
 
 def test_redo_sets_the_old_files_aside_and_runs_them_again(copy):
+    """--redo may change a trial option (here --audio): the new one is the plan from then on."""
     out, task = copy
     old = {rel: read_session(out / rel) for rel in PLANNED}
     old_plan = (out / MANIFEST_NAME).read_bytes()
-    r = run(*args_of(out, task, "--redo"))
+    r = run(*args_of(out, task, "--redo", "--audio", "wav"))
     assert r.returncode == 0 and "(2 run, 0 kept)" in r.stdout, r.stderr
     for rel in PLANNED:
         aside = out / (rel + ".redo")
         assert aside.exists() and read_session(aside).metadata["started_at"] == old[rel].metadata["started_at"]
+        new = read_session(out / rel)
+        assert new.metadata["audio"] == "wav" and (out / rel).with_suffix(".wav").exists()
         # the same seed: the same trial again
-        np.testing.assert_array_equal(read_session(out / rel).intensity, old[rel].intensity)
+        np.testing.assert_array_equal(new.intensity, old[rel].intensity)
     assert (out / (MANIFEST_NAME + ".redo")).read_bytes() == old_plan
     assert (out / (LOG_NAME + ".redo")).exists()
-    assert sorted(read_manifest(out)["trials"]) == PLANNED
-    # --redo may change an option: the new one is the plan from then on
-    r = run(*args_of(out, task, "--redo", "--audio", "wav"))
-    assert r.returncode == 0, r.stderr
-    assert (out / (PLANNED[1] + ".redo-2")).exists() and (out / PLANNED[1]).with_suffix(".wav").exists()
-    assert read_manifest(out)["options"]["audio"] == "wav"
+    m = read_manifest(out)
+    assert sorted(m["trials"]) == PLANNED and m["options"]["audio"] == "wav"
+    r = run(*args_of(out, task))                            # a plain resume now names the new option
+    assert r.returncode == 2 and "--audio wav" in r.stderr
 
 
 def test_a_study_made_by_the_previous_version_resumes(copy):
@@ -161,14 +149,9 @@ def test_the_bound_is_said_and_kept():
 
 def test_sigterm_saves_the_running_trial_and_exits_143(tmp_path):
     out = tmp_path / "study"
-    env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
-    p = subprocess.Popen([sys.executable, str(ROOT / "run_app.py"), "study", "--participants", "1",
-                          "--repetitions", "1", "--tasks", "A", "--out", str(out)], cwd=ROOT, env=env,
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    p = start("study", "--participants", "1", "--repetitions", "1", "--tasks", "A", "--out", str(out))
     journal = out / "sub-01" / "sub-01_task-fam_run-1.journal"
-    deadline = time.monotonic() + 60
-    while not journal.exists() and time.monotonic() < deadline and p.poll() is None:
-        time.sleep(0.02)
+    wait_for(journal.exists, proc=p)
     time.sleep(0.5)
     p.send_signal(signal.SIGTERM)
     _, err = p.communicate(timeout=60)
