@@ -14,7 +14,6 @@ cohort (10 participants x 5 repetitions x tasks A, B, C, plus familiarisation) w
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import subprocess
 import sys
@@ -24,6 +23,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
+
+from bullet_therapy.study_manifest import read_manifest  # noqa: E402
+
 
 def command():
     """How to run ``bullet-therapy`` from this checkout."""
@@ -55,7 +57,7 @@ def main(argv=None):
         sys.stderr.write(r.stderr)
         print(f"bench_study: the study failed (exit {r.returncode})")
         return r.returncode
-    manifest = json.loads((out / "study.json").read_text())
+    manifest = read_manifest(out)          # the plan plus study.jsonl's one line per trial
     done = [e for e in manifest["trials"].values() if e.get("status") == "done"]
     sim_s = sum(e.get("n_samples", 0) for e in done) * 0.01
     trial_wall = sum(e.get("wall_s", 0.0) for e in done)
