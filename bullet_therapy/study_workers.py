@@ -5,14 +5,15 @@ The workers write under the study's lock (`study_lock.under_lock`): the study pr
 ``DIR/.lock`` for its whole run, and its workers take none. Stopping: the study process sets
 a shared flag (the signal's number); a trial that runs sees it at its next progress tick and
 ends as an interrupted trial does (saved, the signal recorded: ``ended_by`` ``signal``), and
-a unit that has not started yet returns at once without running (a worker ignores SIGINT
-itself: a terminal's Ctrl+C reaches the whole process group, and the study decides).
+a unit that has not started yet returns at once without running. A signal that reaches a
+worker (a terminal's Ctrl+C goes to the whole process group) sets the same flag.
 """
 
 from __future__ import annotations
 
 import concurrent.futures as cf
 import multiprocessing as mp
+import os
 import queue as queue_mod
 import signal
 import time
@@ -184,10 +185,37 @@ def run_in_process(specs, job, report):
 _WORKER_QUEUE = None
 
 
-def _worker_init(q, stop):
+def _worker_init(q, stop, study_pid):
     global _WORKER_QUEUE, _STOP
     _WORKER_QUEUE, _STOP = q, stop
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # A signal here (a terminal's Ctrl+C reaches the whole process group) stops the study as
+    # the study's own would: the running trial ends interrupted and saved, nothing new starts.
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _stop_here)
+    _die_with_the_study(study_pid)
+
+
+def _stop_here(signum, frame):
+    if not _STOP.value:
+        _STOP.value = int(signum)
+
+
+def _die_with_the_study(study_pid):
+    """On Linux, a worker whose study process is killed is killed too: it writes under that
+    process's lock, and once the lock is free a new writer may take the folder over (the
+    trial's journal is left for `recover`)."""
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        ctypes.CDLL(None).prctl(1, signal.SIGKILL)     # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        return
+    if os.getppid() != study_pid:          # the study was gone already
+        os._exit(1)
 
 
 def _worker_trials(specs, job):
@@ -228,7 +256,7 @@ def run_pool(units, job, jobs, handle, failures, stop, tick):
             once(kind, payload)
 
     ex = cf.ProcessPoolExecutor(max_workers=min(jobs, len(units)), mp_context=ctx,
-                                initializer=_worker_init, initargs=(q, stop))
+                                initializer=_worker_init, initargs=(q, stop, os.getpid()))
     try:
         remaining = {ex.submit(_worker_trials, unit, job) for unit in units}
         while remaining:

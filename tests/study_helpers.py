@@ -27,10 +27,11 @@ def run(*args, timeout=120):
     return subprocess.run(_cmd(*args), cwd=ROOT, capture_output=True, text=True, timeout=timeout, env=_env())
 
 
-def start(*args):
-    """``bullet-therapy ARGS`` started, not waited for."""
+def start(*args, group=False):
+    """``bullet-therapy ARGS`` started, not waited for; ``group``: in a process group of its own
+    (as a terminal's foreground job, which Ctrl+C signals as a whole)."""
     return subprocess.Popen(_cmd(*args), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=_env())
+                            text=True, env=_env(), start_new_session=group)
 
 
 def wait_for(what, timeout=60.0, proc=None):

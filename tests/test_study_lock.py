@@ -108,11 +108,11 @@ def test_ctrl_c_with_two_jobs_starts_no_queued_trial_and_resume_keeps_every_good
     out = tmp_path / "study"
     args = ("study", "--participants", "2", "--repetitions", "1", "--tasks", tiny, "--out", str(out),
             "--seed", "2", "--jobs", "2")
-    proc = start(*args)
+    proc = start(*args, group=True)
     wait_for(lambda: len(list(out.rglob("*.journal"))) >= 2, timeout=90, proc=proc)
     time.sleep(0.5)
     signalled = time.time()
-    proc.send_signal(signal.SIGINT)
+    os.killpg(proc.pid, signal.SIGINT)                      # Ctrl+C: the study and its workers
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
     assert "SIGINT: stopped handing out trials" in err and "Traceback" not in err

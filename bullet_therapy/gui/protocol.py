@@ -36,6 +36,7 @@ from pathlib import Path
 
 from bullet_therapy.errors import BadInput
 from bullet_therapy.journal import SUFFIX as JOURNAL_SUFFIX
+from bullet_therapy.journal import journal_in_use
 from bullet_therapy.session_file import SessionFileError, read_session, sanitize_label, session_path
 from bullet_therapy.study import FAMILIARISATION, trial_seed
 from bullet_therapy.study_lock import acquire_for
@@ -171,9 +172,8 @@ class Protocol:
     def prepare(self, step):
         """Make the step's file name free: a file there that does not read back or that a
         signal or a crash cut short, and a journal left by a trial cut short, are renamed
-        aside. In a study folder, first hold its lock (`lock`). Returns one note per file
-        moved."""
-        self.lock()
+        aside (in a study folder under its lock, held since the protocol was made). Returns
+        one note per file moved."""
         notes = []
         state = self._state(step)
         if state == "broken" and step.path.exists():
@@ -183,7 +183,11 @@ class Protocol:
             moved = set_aside(step.path, "interrupted")
             notes.append(f"{step.path.name} was cut short (a signal or a crash): kept as {moved.name}")
         journal = step.path.with_suffix(JOURNAL_SUFFIX)
-        if journal.exists():
+        if journal.exists() and journal_in_use(journal):
+            # another program's running trial: left alone (the step's trial is then refused
+            # its run, one line, until that one ends)
+            notes.append(f"{journal.name} is being written by another program: left alone")
+        elif journal.exists():
             moved = set_aside(journal)
             notes.append(f"{journal.name} (a trial cut short, not assembled) kept as {moved.name}")
         return notes
