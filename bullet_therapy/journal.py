@@ -208,14 +208,17 @@ def recover(path, out=None):
     The session file takes the journal's run number, beside the journal or in ``out``; the
     journal is removed only once the session file written beside it reads back (with ``out``
     it is left in place). A write that fails raises `NotSaved` (the journal is kept). A
-    journal that a live process still writes is refused (`JournalError`).
+    journal that a live process still writes is refused (`JournalError`) unless ``out`` is
+    given (then it is only read).
     """
     from .session import SAMPLE_COLUMNS, assemble_session
     from .tasks import Task, TaskError
 
     path = Path(path)
-    if journal_in_use(path):
-        raise JournalError(f"{path}: a running trial still writes it; it is recovered only after a crash")
+    if out is None and journal_in_use(path):
+        # (with ``out`` the journal is only read: a snapshot of a live trial, left in place)
+        raise JournalError(f"{path}: a running trial still writes it; it is recovered only after a crash "
+                           "(or copied now with --out DIR)")
     header, samples, onsets, events = read_journal(path)
     try:
         meta0, task_def, run = header["metadata"], header["task"], int(header["run"])
@@ -277,11 +280,12 @@ def run_recover_command(path, out=None, stream=None):
     journals = sorted(path.rglob(f"*{SUFFIX}")) if path.is_dir() else [path]
     if not journals:
         raise JournalError(f"{path}: no journal (*{SUFFIX}) to recover")
-    # In a study folder, nothing is unlinked while another live process writes there.
+    # In a study folder, nothing is unlinked while another live process writes there (with
+    # --out the journals are only read: the lock is the one of where the files go).
     locks = {}
     try:
-        for j in journals:
-            root = study_root(j.parent)
+        for where in ([Path(out)] if out is not None else [j.parent for j in journals]):
+            root = study_root(where)
             if root is not None and root not in locks:
                 # the last writer's trace is put back: the next study says it took over
                 locks[root] = acquire(root, "recover", keep_content=True, stream=err)
