@@ -159,6 +159,14 @@ else:
 
 
 def _read_fd(fd):
+    """The lock file's text ("" where it cannot be read: a region Windows keeps locked)."""
+    try:
+        return _read_all(fd)
+    except OSError:
+        return ""
+
+
+def _read_all(fd):
     os.lseek(fd, 0, os.SEEK_SET)
     chunks = []
     while True:
