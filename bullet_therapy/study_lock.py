@@ -32,7 +32,8 @@ from pathlib import Path
 from .errors import UsageError
 
 __all__ = ["LOCK_NAME", "STUDY_PLAN", "RELEASED", "LockHeld", "NetworkFolder", "StudyLock", "study_root",
-           "acquire", "acquire_for", "under_lock", "holder_alive", "filesystem_type", "NETWORK_FILESYSTEMS"]
+           "acquire", "acquire_for", "under_lock", "holder_alive", "filesystem_type", "check_local",
+           "NETWORK_FILESYSTEMS"]
 
 LOCK_NAME = ".lock"
 #: The file that makes a folder a study folder (`study_manifest.MANIFEST_NAME`).
@@ -84,8 +85,10 @@ def filesystem_type(path, mounts=None):
     return kind
 
 
-def _check_local(root):
-    kind = filesystem_type(root)
+def check_local(root, mounts=None):
+    """Refuse (`NetworkFolder`) a folder on a network file system (``mounts``: the text of a
+    mount table, for a test; default /proc/mounts)."""
+    kind = filesystem_type(root, mounts)
     if kind is not None and (kind in NETWORK_FILESYSTEMS or kind.startswith(("nfs", "smb", "fuse.sshfs"))):
         raise NetworkFolder(f"{root}: is on a network file system ({kind}), where file locks are unreliable "
                             "and two writers could corrupt the study; use a local folder")
@@ -252,7 +255,7 @@ def acquire(root, by, keep_content=False, stream=None):
         if shared is not None:
             shared["count"] += 1
             return StudyLock(root, shared)
-    _check_local(root)
+    check_local(root)
     path = root / LOCK_NAME
     try:
         fd = os.open(path, os.O_RDWR | os.O_CREAT | getattr(os, "O_BINARY", 0), 0o666)

@@ -218,3 +218,12 @@ def test_network_file_systems_are_recognised():
     assert filesystem_type("/mnt/laboratory", mounts) == "ext4"         # a prefix is not a mount
     assert filesystem_type("/home/me/remote data/s", mounts) == "fuse.sshfs"
     assert {"nfs4", "cifs", "fuse.sshfs", "9p"} <= set(NETWORK_FILESYSTEMS)
+
+
+def test_a_folder_on_a_network_file_system_is_refused(tmp_path):
+    from bullet_therapy.study_lock import NetworkFolder, check_local
+
+    real = os.path.realpath(tmp_path)
+    check_local(tmp_path)                                   # this machine's own disk: fine
+    with pytest.raises(NetworkFolder, match=r"network file system \(nfs4\).*use a local folder"):
+        check_local(tmp_path, f"/dev/sda1 / ext4 rw 0 0\nserver:/x {real} nfs4 rw 0 0\n")
