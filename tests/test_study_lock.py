@@ -169,6 +169,10 @@ def test_the_gui_protocol_takes_the_study_folders_lock(tmp_path):
     assert r.returncode == 2 and f"PID {os.getpid()}" in r.stderr and len(r.stderr.splitlines()) == 1
     p.close()
     assert (out / LOCK_NAME).read_text() == "released\n"
+    # the operator window drops a protocol that ended (self.protocol = None): the lock goes too
+    p = Protocol("01", out, ("A",), repetitions=1)
+    del p
+    assert (out / LOCK_NAME).read_text() == "released\n"
     # outside a study folder there is no lock to take
     Protocol("01", tmp_path / "plain", ("A",), repetitions=1).close()
     assert not (tmp_path / "plain" / LOCK_NAME).exists()
