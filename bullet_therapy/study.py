@@ -592,7 +592,8 @@ def _run_locked(args, out, n, n_patients, k, side, audio, tasks, lock, err):
     if stop.value:
         name = signal.Signals(stop.value).name
         left = len(pending) - len(ran)
-        print(f"study: {name}: stopped handing out trials; {len(ran)} saved this run ({len(interrupted)} cut "
-              f"short, run again on resume), {left} not run; the same command resumes", file=err)
+        cut = f" ({', '.join(str(out / f) for f in interrupted)}: run again on resume)" if interrupted else ""
+        print(f"study: {name}: stopped handing out trials; {len(ran)} saved this run, {len(interrupted)} of them "
+              f"cut short{cut}, {left} not run; the same command resumes", file=err)
         return EXIT_SIGINT if name == "SIGINT" else EXIT_SIGTERM
     return EXIT_OK

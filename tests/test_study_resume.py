@@ -160,7 +160,9 @@ def test_sigterm_saves_the_running_trial_and_exits_143(tmp_path):
     assert [x.name for x in npz] == ["sub-01_task-fam_run-1.npz"]        # task A never started
     assert ended_by(read_session(npz[0]).metadata) == "signal"
     assert read_manifest(out)["trials"][PLANNED[0]]["status"] == "interrupted"
-    assert "SIGTERM: stopped handing out trials" in err and (out / ".lock").read_text() == "released\n"
+    line = [x for x in err.splitlines() if "SIGTERM: stopped handing out trials" in x]
+    assert len(line) == 1 and str(npz[0]) in line[0] and "1 not run" in line[0]
+    assert (out / ".lock").read_text() == "released\n"
 
 
 def test_progress_into_a_file_counts_whole_trials_and_keeps_talking():
