@@ -1020,6 +1020,7 @@ class OperatorApp:
                     f"{p.sub_dir} read back): nothing to run")
             self.protocol_label.configure(text=text)
             self._set_status(text)
+            p.close()          # its study-folder lock: nothing will be written
             return False
         self.protocol = p
         self.protocol_outcome = None
@@ -1163,6 +1164,7 @@ class OperatorApp:
     def _protocol_complete(self):
         p = self.protocol
         total = len(p)
+        p.close()              # the study-folder lock goes with the protocol
         self.protocol = None
         self.protocol_phase = None
         self.protocol_outcome = "complete"
@@ -1189,6 +1191,7 @@ class OperatorApp:
                 pass
             self._protocol_after = None
         done, total = p.progress()
+        p.close()              # the study-folder lock goes with the protocol
         self.protocol = None
         self.protocol_phase = None
         self._protocol_step = None
