@@ -63,6 +63,8 @@ class SessionConfig:
     hold_margin_s: float | None = None
     hold_gap_s: float | None = None
     limits: Limits = field(default_factory=Limits)
+    # The strain map shown beside the map, as the file records it ({path, sha256}; None: none).
+    strain_map: dict | None = None
     extra: dict = field(default_factory=dict)
 
     def __post_init__(self):
@@ -155,6 +157,9 @@ class TrialLoop:
         self.stopped = False
         self.paused = False
         self.ended = None               # why the trial ended early without a protective stop
+        # How it ended (`trial_end.ENDED_BY`), the first reason that made it `done`; None while
+        # it runs (the path running out is read from the task clock).
+        self._ended_by = None
         # The task clock: where along its path the robot's reference is. It runs with the
         # session clock, except while the robot holds (stale input, discomfort) or backs off.
         self.task_clock = 0.0
@@ -177,30 +182,53 @@ class TrialLoop:
     @property
     def done(self):
         """The trial is over: its path has run out, or a stop or a hold timeout ended it."""
-        return self.task_clock >= self.duration_s - 1e-6 or self.stopped or self.ended is not None
+        return self.path_delivered or self.stopped or self.ended is not None
 
     @property
     def progress(self):
         """How far the task has come, 0 to 1 (the task clock over its length)."""
         return min(self.task_clock / self.duration_s, 1.0)
 
-    def protective_stop(self, reason="operator"):
+    def protective_stop(self, reason="operator", fault=False):
         """Stop following the reference at once: the robot goes compliant (gravity
         compensated, so the patient can move away), the event is logged, the data is kept and
-        the trial is over. Takes effect before the next physics step."""
+        the trial is over. Takes effect before the next physics step. ``fault``: the stop is
+        a front end's reaction to its own internal error (``ended_by: fault``), not a safety
+        limit's or the operator's."""
         if self.stopped:
             return
         self.world.set_mode("compliant")
         self.stopped = True
+        self._end_as("fault" if fault else "stop")
         self.event("protective_stop", reason)
 
-    def end(self, reason="operator"):
+    def end(self, reason="operator", ended_by=None):
         """End the trial here, as the operator asked (not a protective stop): the robot holds,
-        the data is kept, `done` is true."""
+        the data is kept, `done` is true. ``ended_by``: ``operator_end`` or ``signal``; by
+        default ``signal`` when ``reason`` names one (``"SIGTERM"``, as `Trial.interrupt`
+        passes it), else ``operator_end``."""
         if self.ended is None and not self.stopped:
             self.world.set_mode("hold")
             self.ended = "trial_ended"
+            self._end_as(ended_by or ("signal" if str(reason).startswith("SIG") else "operator_end"))
             self.event("trial_ended", reason)
+
+    def _end_as(self, why):
+        """Record how the trial ended, once: the path having run out first stays ``path_end``."""
+        if self._ended_by is None and not self.path_delivered:
+            self._ended_by = why
+
+    @property
+    def path_delivered(self):
+        """The task's path (free mode: its duration) has run to its end."""
+        return self.task_clock >= self.duration_s - 1e-6
+
+    @property
+    def ended_by(self):
+        """How the trial ended (`trial_end.ENDED_BY`), or None while it runs."""
+        if self._ended_by is not None:
+            return self._ended_by
+        return "path_end" if self.path_delivered else None
 
     def pause(self):
         """Stop logging and hold the arm where it is (`idle` keeps the physics running)."""
@@ -341,11 +369,13 @@ class TrialLoop:
             timeout = self.config.hold_timeout_s
             if timeout is not None and self.hold.still_for(t) > timeout:
                 self.ended = "hold_timeout"
+                self._end_as("hold_limit")
                 self.event("hold_timeout", f"held still longer than {timeout:g} s")
             # Headless, a patient whose discomfort on the path is above the level is held,
             # released and held again for ever: the trial ends at three times its length.
             if timeout is not None and self.ended is None and t > HOLD_CYCLE_LIMIT * self.duration_s:
                 self.ended = "hold_limit"
+                self._end_as("hold_limit")
                 self.event("hold_limit", f"held back so often that the trial lasted {HOLD_CYCLE_LIMIT:g} x its "
                                          f"path ({t:.1f} s)")
         if self.watchdog.update(t, i, self.source.healthy) and rate > 0:
@@ -381,8 +411,14 @@ class TrialLoop:
 
     # -- results ------------------------------------------------------------------------
     def metadata(self):
-        """The metadata of DESIGN.md section 3 for this trial, events as logged so far."""
+        """The metadata of DESIGN.md section 3 for this trial, events as logged so far.
+
+        ``ended_by`` and ``completed`` only once the trial is over: the journal's header is
+        this metadata at `begin`, and a trial assembled from it by ``recover`` must read as
+        cut short (``trial_end`` derives ``fault`` from its ``recovered``), not as a path
+        delivered."""
         cfg = self.config
+        ending = {"ended_by": self.ended_by, "completed": self.ended_by == "path_end"} if self.done else {}
         return {
             "participant": str(cfg.participant), "task": self.task.label,
             "run": cfg.run if cfg.run is not None else 0, "side": cfg.side, "seed": int(cfg.seed),
@@ -403,7 +439,9 @@ class TrialLoop:
             "rom_deg": {"min": self._rom_lo.tolist(), "max": self._rom_hi.tolist()},
             "discomfort_stop": cfg.discomfort_stop,
             "discomfort_hold": self.hold.settings() if self.hold is not None else None,
+            "strain_map": cfg.strain_map,
             **cfg.extra,
+            **ending,
         }
 
     def result(self):

@@ -47,7 +47,7 @@ from .shoulder import asl_to_shoulder_frame
 from .session_file import SessionExistsError, sanitize_label, session_path, write_new_session, write_session
 
 __all__ = ["TrialSpec", "Trial", "Saved", "JournalRecorder", "check_out_dir", "open_input", "open_sink",
-           "interrupts_end",
+           "interrupts_end", "strain_map_record",
            "LIVE_AUDIO", "AUDIO_CHOICES"]
 
 LIVE_AUDIO = ("simpleaudio", "sounddevice")
@@ -247,6 +247,7 @@ class Trial:
                                  f"used with the human input {used!r} (leave --input at sim)")
             if spec.audio == "auto":
                 spec = spec.replace(audio="none")     # a patient feels; no beeps to play
+        strain_map = strain_map_record(spec.strain_map)
         gh_offset_mm = spec.gh_offset_mm if spec.gh_offset_mm is not None else (
             patient.gh_offset_mm if patient is not None else (0.0, 0.0, 0.0))
         opened = []
@@ -264,7 +265,7 @@ class Trial:
                                    mode=mode, discomfort_stop=spec.discomfort_stop,
                                    hold_timeout_s=spec.hold_timeout_s, hold_delay_s=spec.hold_delay_s,
                                    hold_gain=spec.hold_gain, hold_margin_s=spec.hold_margin_s,
-                                   hold_gap_s=spec.hold_gap_s,
+                                   hold_gap_s=spec.hold_gap_s, strain_map=strain_map,
                                    extra=dict(spec.extra))
             from .world import TherapyWorld  # PyBullet is heavy: imported only when a trial runs
 
@@ -478,6 +479,27 @@ class RealtimeFactor:
             self.reported = True
             return factor
         return None
+
+
+def strain_map_record(path):
+    """``--strain-map FILE`` as the session file records it, ``{path, sha256}`` (None: none).
+
+    Every front end records it, a headless trial too (it has no window to show the map in:
+    the record says which strain map the trial was run beside). The file is read and checked
+    (`strain_map.read_strain_map`) before anything runs; one that cannot be read is a
+    `strain_map.StrainMapError`, one line naming the file (exit 2)."""
+    if path is None:
+        return None
+    import hashlib
+
+    from .strain_map import StrainMapError, read_strain_map
+
+    read_strain_map(path)
+    try:
+        digest = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+    except OSError as e:
+        raise StrainMapError(f"{path}: strain map: cannot read it ({e.strerror or type(e).__name__})") from None
+    return {"path": os.path.abspath(path), "sha256": digest}
 
 
 def _run_of(path):

@@ -79,17 +79,21 @@ def reached_final(alpha_ref_deg, final_waypoint_deg, tolerance_deg=FINAL_TOLERAN
 
 def completed(metadata, alpha_ref_deg=None, final_waypoint_deg=None):
     """``metadata["completed"]`` when the file has it; otherwise `reached_final` (False when
-    the final waypoint is not known).
+    the final waypoint is not known). A trial that is run again (`needs_rerun`: a signal, or
+    a crash assembled by ``recover``, whose journal header never says how it ended) is never
+    complete, wherever its reference got to: its rerun is the trial that counts.
 
     >>> completed({"completed": False}, [[0, 60, 90]], [0, 60, 90])
     False
     >>> completed({}, [[0, 60, 90]], [0, 60, 90])
     True
+    >>> completed({"recovered": True}, [[0, 60, 90]], [0, 60, 90])
+    False
     """
     value = metadata.get("completed")
     if value is not None:
         return bool(value)
-    if alpha_ref_deg is None or final_waypoint_deg is None:
+    if alpha_ref_deg is None or final_waypoint_deg is None or needs_rerun(metadata):
         return False
     return reached_final(alpha_ref_deg, final_waypoint_deg)
 

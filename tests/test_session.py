@@ -81,6 +81,10 @@ def test_trial_file_is_self_consistent(trial_a):
     assert np.sqrt(np.mean((s.alpha_ref_deg[:, 1:] - s.alpha_true_deg[:, 1:]) ** 2, axis=0)).max() < 3.0
     np.testing.assert_allclose(s.alpha_ref_deg, task.alpha_ref(s.t), atol=1e-9)
     assert s.metadata["participant"] == "01" and s.metadata["task"] == "A" and s.metadata["run"] == 1
+    # The path ran to its end: so the file says, and so its last reference shows.
+    assert s.metadata["ended_by"] == "path_end" and s.metadata["completed"] is True
+    np.testing.assert_allclose(s.alpha_ref_deg[-1], task.waypoints_deg[-1], atol=1e-6)
+    assert s.metadata["strain_map"] is None            # none was given
 
 
 def test_second_run_never_overwrites(trial_a, tmp_path):
@@ -112,6 +116,9 @@ def test_free_mode_compliant_trial_has_nan_reference(tmp_path):
     err = arrays["alpha_hat_deg"] - arrays["alpha_true_deg"]
     assert np.sqrt(np.mean(err ** 2, axis=0)).max() < 0.5
     assert np.ptp(arrays["alpha_true_deg"][:, 1]) > 20
+    # free mode's "path" is its duration: run out, it is complete
+    assert arrays["t"][-1] == pytest.approx(8.0)
+    assert meta["ended_by"] == "path_end" and meta["completed"] is True
 
 
 def test_unreachable_task_is_refused_before_anything_moves(tmp_path):
@@ -150,6 +157,7 @@ def test_familiarisation_beeps_follow_the_press_then_the_levels():
     assert np.isfinite(arrays["intensity_score"]) and np.isnan(arrays["map_score"])
     # The robot held the start pose.
     assert np.max(np.abs(arrays["alpha_true_deg"] - task.start_deg)) < 3.0
+    assert t[-1] == pytest.approx(f.duration_s) and meta["ended_by"] == "path_end" and meta["completed"] is True
 
 
 def test_protective_stop_goes_compliant_at_once_and_keeps_the_data():
@@ -169,6 +177,7 @@ def test_protective_stop_goes_compliant_at_once_and_keeps_the_data():
     assert len(arrays["t"]) == 301
     assert [e["kind"] for e in meta["events"]] == ["protective_stop"]
     assert meta["events"][0]["t"] == pytest.approx(3.01)
+    assert meta["ended_by"] == "stop" and meta["completed"] is False
 
 
 def test_pause_freezes_the_task_clock_and_logging():

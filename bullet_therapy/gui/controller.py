@@ -125,22 +125,26 @@ class TrialController:
         return self.state == "running"
 
     def end(self, reason="operator"):
-        """End the running trial now (the robot holds where it is); `save` next."""
+        """End the running trial now (the robot holds where it is); `save` next. A
+        ``reason`` that names a signal (``"SIGTERM"``: the window quits on one) records
+        ``ended_by: signal``, so that the trial is run again; any other is the operator's."""
         if not self.active:
             return False
         if not self.loop.done:
-            self.loop.end(f"by the {reason}")
+            self.loop.end(f"by the {reason}",
+                          ended_by="signal" if str(reason).startswith("SIG") else "operator_end")
         self.driver.finish()
         self.state = "ended"
         return True
 
-    def protective_stop(self, reason="operator"):
+    def protective_stop(self, reason="operator", fault=False):
         """The robot goes compliant before the next physics step; the data is kept. After a
-        saved trial nothing more is logged: the robot just lets go."""
+        saved trial nothing more is logged: the robot just lets go. ``fault``: the window's
+        own internal error stopped it (``ended_by: fault``, run again), not a limit or a person."""
         if self.loop is None:
             return False
         if self.saved is None:
-            self.loop.protective_stop(reason)
+            self.loop.protective_stop(reason, fault=fault)
         else:
             self.loop.make_compliant()
         if self.active:

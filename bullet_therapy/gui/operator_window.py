@@ -1402,7 +1402,7 @@ class OperatorApp:
         loop = self.loop
         if loop is not None:
             try:
-                self.ctl.protective_stop("internal error in the GUI")
+                self.ctl.protective_stop("internal error in the GUI", fault=True)
             except Exception:  # noqa: BLE001
                 pass
             if self.state in ("running", "paused"):
