@@ -15,10 +15,11 @@ the session as ``<stem>.csv``, atomically (complete or not at all).
 >>> tmp = tempfile.TemporaryDirectory()
 >>> a = empty_arrays(np.arange(-90, 91, 4.0), np.arange(-20, 161, 4.0), np.arange(0, 145, 4.0), n=2)
 >>> a["t"] = np.array([0.0, 0.01]); a["intensity"] = np.array([0.0, 0.25])
+>>> a["alpha_hat_deg"] = np.array([[0.0, 40.0, 90.0], [0.0, 40.5, 90.0]])
 >>> path = write_session(f"{tmp.name}/sub-01_task-free_run-1.npz", a, example_metadata())
 >>> csv_path = export_csv(path)
 >>> print(csv_path.read_text().splitlines()[2])
-0.01,,,,,,,,,,0.25,
+0.01,0,40.5,90,,,,,,,0.25,
 >>> tmp.cleanup()
 """
 

@@ -1,5 +1,5 @@
-"""Fuzzing every door where data comes in: serial lines, task files, session files, strain-map
-files, arguments.
+"""Fuzzing every door where data comes in: serial lines, task files, session files (their values:
+`bullet_therapy.fuzz_sessions`), strain-map files, arguments.
 
 Each fuzzer feeds seeded random input to the real entry point and sorts the outcomes into
 *accepted*, *refused* (the documented error: one line, naming the thing and the field) and
@@ -22,6 +22,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from .fuzz_sessions import fuzz_session_values
 
 
 @dataclass
@@ -461,7 +463,7 @@ def _fixtures(tmp):
     ax = [np.arange(-90, 91, 4.0), np.arange(-20, 161, 4.0), np.arange(0, 145, 4.0)]
     arrays = empty_arrays(*ax, n=50)
     arrays["t"] = np.arange(50) * 0.01
-    arrays["intensity"] = np.linspace(0, 1, 50)
+    arrays["intensity"], arrays["alpha_hat_deg"] = np.linspace(0, 1, 50), np.zeros((50, 3))   # pressed somewhere
     (tmp / "d").mkdir(exist_ok=True)
     write_session(tmp / "d" / "sub-01_task-free_run-1.npz", arrays, example_metadata())
     arrays["map"][20:26, 20:26, 20:26] = 0.5             # a second session to compare with
@@ -668,7 +670,7 @@ def fuzz_strain_maps(cases, seed=0):
 
 FUZZERS = {"serial": fuzz_serial, "tasks": fuzz_tasks, "patients": fuzz_patients,
            "strain maps": fuzz_strain_maps,
-           "sessions": fuzz_session_files, "bids": fuzz_bids,
+           "sessions": fuzz_session_files, "session values": fuzz_session_values, "bids": fuzz_bids,
            "arguments": fuzz_arguments, "file commands": fuzz_files_through_commands}
 #: Doors whose cases each start a Python process (about a second each): fewer of them.
 _SLOW = {"arguments": 20, "file commands": 20}
@@ -681,7 +683,7 @@ def main(argv=None):
     a = ap.parse_args(argv)
     crashed = 0
     for name, fuzzer in FUZZERS.items():
-        n = a.cases if name not in ("sessions", "bids") else max(1, a.cases // 10)
+        n = a.cases if name not in ("sessions", "session values", "bids") else max(1, a.cases // 10)
         n = max(1, n // _SLOW[name]) if name in _SLOW else n
         t0 = time.perf_counter()
         o = fuzzer(n, a.seed)

@@ -11,12 +11,16 @@ import numpy as np
 
 from .compensation import drawn_intensity
 from .discomfort_map import DiscomfortMap
-from .session_file import read_session
+from .session_file import SessionFileError, read_session
 
 
 class Replay:
     """Play back ``session`` (a `session_file.Session` or a path to one): `advance_to(t)`
-    draws every sample up to session time t into `map`; `last` is the newest sample."""
+    draws every sample up to session time t into `map`; `last` is the newest sample.
+
+    A file the reader refuses (`session_file.read_session`: levels outside [0, 1], time
+    stamps that repeat, a press without a state, a grid step of 0), or whose grid replay
+    cannot redraw, is a `session_file.SessionFileError` here, before any window opens."""
 
     def __init__(self, session):
         s = read_session(session) if not hasattr(session, "arrays") else session
@@ -27,7 +31,9 @@ class Replay:
         widths = tuple(meta.get("widths_deg", (60.0, 25.0, 25.0)))
         self.map = DiscomfortMap(resolution, widths)
         if self.map.shape != s.map.shape:
-            raise ValueError(f"{s.path}: map: grid {s.map.shape} does not match resolution {resolution:g} deg")
+            # a grid of its own (not the map's span): nothing to redraw it on
+            raise SessionFileError(s.path, "map", f"grid {s.map.shape} is not the {self.map.shape} grid of "
+                                                  f"{resolution:g} deg that replay redraws the map on")
         self.reference = DiscomfortMap(resolution, widths)
         self.reference.values[...] = s.reference_map
         self.t = np.asarray(s.t, dtype=float)

@@ -273,6 +273,7 @@ def validate_metadata(metadata, where="<metadata>") -> dict:
         bad("task_sha256", "expected 64 lowercase hex digits or null")
     if not (meta["patient"] is None or isinstance(meta["patient"], dict)):
         bad("patient", "expected an object (the simulated patient) or null")
+    _check_ending(meta, bad)
     events = meta["events"]
     if not isinstance(events, list):
         bad("events", "expected a list of {t, kind, detail}")
@@ -290,6 +291,25 @@ def validate_metadata(metadata, where="<metadata>") -> dict:
     return meta
 
 
+def _check_ending(meta, bad) -> None:
+    """The optional keys of how a trial ended and what it ran beside (DESIGN.md section 3);
+    absent or null is "not recorded" (a file from before them, a journal's header)."""
+    from .trial_end import ENDED_BY
+
+    if meta.get("ended_by") is not None and meta["ended_by"] not in ENDED_BY:
+        bad("ended_by", f"expected one of {', '.join(ENDED_BY)} (or absent)")
+    if meta.get("completed") is not None and not isinstance(meta["completed"], bool):
+        bad("completed", "expected true or false (or absent)")
+    r = meta.get("resolution_deg")
+    if r is not None and not (_is_number(r) and math.isfinite(r) and r > 0):
+        bad("resolution_deg", "expected a positive grid step in degrees")
+    sm = meta.get("strain_map")
+    if sm is not None and not (isinstance(sm, dict) and isinstance(sm.get("path"), str)
+                               and isinstance(sm.get("sha256"), str)
+                               and re.fullmatch(r"[0-9a-f]{64}", sm["sha256"])):
+        bad("strain_map", "expected {path, sha256} (64 lowercase hex digits) or null")
+
+
 def _as_numeric(value, key: str, where) -> np.ndarray:
     try:
         a = np.asarray(value)
@@ -304,9 +324,10 @@ def validate_arrays(arrays, where="<arrays>") -> dict:
     """Check every array key, its dtype and its shape; returns float64 arrays.
 
     The shapes tie together: maps are ``(n_ar, n_pe, n_se)`` from the axes, every per-sample
-    array has ``N = len(t)`` rows. ``t`` must be finite and non-decreasing and axes strictly
-    increasing, because replay, analysis and the map rebuild index by them; other values
-    may be NaN (missing quantities).
+    array has ``N = len(t)`` rows. ``t`` must be finite and strictly increasing and the axes
+    too, because replay, analysis and the map rebuild index by them; levels (the intensities
+    and the maps) lie in [0, 1] and the estimated state is finite wherever an intensity is
+    (`_check_values`); other values may be NaN (missing quantities).
     """
     if not isinstance(arrays, dict):
         raise SessionFileError(where, "arrays", f"expected a dict of arrays, got {type(arrays).__name__}")
@@ -335,14 +356,18 @@ def validate_arrays(arrays, where="<arrays>") -> dict:
     n = a["t"].shape[0]
     if not np.all(np.isfinite(a["t"])):
         raise SessionFileError(where, "t", "sample times must be finite")
-    if np.any(np.diff(a["t"]) < 0):
-        raise SessionFileError(where, "t", "sample times must be non-decreasing")
+    back = np.flatnonzero(np.diff(a["t"]) <= 0)
+    if back.size:
+        k = int(back[0]) + 1
+        raise SessionFileError(where, "t", f"sample times must be strictly increasing: t[{k}] = "
+                                           f"{float(a['t'][k])!r} after t[{k - 1}] = {float(a['t'][k - 1])!r}")
     for k in STATE_KEYS:
         if a[k].shape != (n, 3):
             shape_error(k, f"({n}, 3) (N, [AR, PE, SE])")
     for k in SAMPLE_KEYS:
         if a[k].shape != (n,):
             shape_error(k, f"({n},) (N,)")
+    _check_values(a, where)
     if a["beep_onsets"].ndim != 1:
         shape_error("beep_onsets", "(M,)")
     if not np.all(np.isfinite(a["beep_onsets"])):
@@ -351,6 +376,42 @@ def validate_arrays(arrays, where="<arrays>") -> dict:
         if a[k].shape != ():
             shape_error(k, "() (a scalar)")
     return a
+
+
+#: How far past [0, 1] a level may stray by rounding before it is refused.
+_LEVEL_SLACK = 1e-9
+
+
+def _check_values(a, where) -> None:
+    """What a reader indexes by or draws with must make sense: levels (intensities, maps) in
+    [0, 1] where they exist (NaN: a faulted input, a quantity that does not exist), and an
+    estimated state wherever an intensity was pressed (the map is drawn there)."""
+    for k in SAMPLE_KEYS + MAP_KEYS:
+        v = a[k]
+        out = ~np.isnan(v) & ((v < -_LEVEL_SLACK) | (v > 1.0 + _LEVEL_SLACK))     # an infinity too
+        if out.any():
+            i = tuple(int(j) for j in np.argwhere(out)[0])
+            at = f"[{i[0]}] (t = {a['t'][i[0]]:g} s)" if k in SAMPLE_KEYS else f"{list(i)}"
+            raise SessionFileError(where, k, f"a level must lie in [0, 1] (or be NaN); {k}{at} is "
+                                             f"{float(v[i])!r}")
+    lost = ~np.all(np.isfinite(a["alpha_hat_deg"]), axis=1) & np.isfinite(a["intensity"])
+    if lost.any():
+        k = int(np.flatnonzero(lost)[0])
+        raise SessionFileError(where, "alpha_hat_deg", f"not finite at sample {k} (t = {a['t'][k]:g} s), "
+                                                       "where the intensity is: a press needs a state to be drawn at")
+
+
+def _check_grid(arrays, meta, where) -> None:
+    """``resolution_deg`` (when the metadata has it) is the grid's step: replay and the map
+    rebuild make their grid from it."""
+    r = meta.get("resolution_deg")
+    if r is None:
+        return
+    for k in AXIS_KEYS:
+        step = np.diff(arrays[k])
+        if step.size and np.any(np.abs(step - r) > 1e-6 * r):
+            raise SessionFileError(where, "metadata.resolution_deg",
+                                   f"{r!r} deg, but the grid axis {k} steps by {float(step[0])!r} deg")
 
 
 # --------------------------------------------------------------------------- writing
@@ -413,6 +474,7 @@ def write_session(path, arrays: dict, metadata: dict, overwrite: bool = False) -
     final = _with_npz_suffix(path)
     a = validate_arrays(arrays, final)
     meta = validate_metadata(metadata, final)
+    _check_grid(a, meta, final)
     payload = {"schema": np.str_(SCHEMA),
                "metadata": np.str_(json.dumps(meta, ensure_ascii=False, allow_nan=False))}
     payload.update(a)
@@ -549,6 +611,7 @@ def read_session(path) -> Session:
         metadata, raw = _upgrade(metadata, raw)
     metadata = validate_metadata(metadata, where)
     arrays = validate_arrays(raw, where)
+    _check_grid(arrays, metadata, where)
     return Session(path=path, arrays=arrays, metadata=metadata, schema=schema)
 
 

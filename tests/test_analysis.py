@@ -59,6 +59,7 @@ def write_trial(folder, participant, task, run, task_sha256=None, **kw):
 def write_fam(folder, participant, delay_s, gain):
     arrays = empty_arrays(*DiscomfortMap().axes, n=10)
     arrays["t"] = np.arange(10) * T_S
+    arrays["alpha_hat_deg"] = np.tile([0.0, 5.0, 90.0], (10, 1))      # a press is drawn somewhere
     arrays["intensity"] = np.zeros(10)
     meta = example_metadata(task="fam", participant=participant, run=1,
                             familiarisation={"delay_s": delay_s, "gain": gain})

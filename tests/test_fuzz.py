@@ -8,11 +8,13 @@ import pytest
 
 from bullet_therapy.fuzz import (fuzz_arguments, fuzz_bids, fuzz_files_through_commands, fuzz_serial,
                                  fuzz_patients, fuzz_session_files, fuzz_strain_maps, fuzz_tasks)
+from bullet_therapy.fuzz_sessions import fuzz_session_values
 
 
 @pytest.mark.parametrize("fuzzer, cases", [(fuzz_serial, 5000), (fuzz_tasks, 2000),
                                            (fuzz_patients, 2000), (fuzz_strain_maps, 300),
-                                           (fuzz_session_files, 300), (fuzz_bids, 60),
+                                           (fuzz_session_files, 300), (fuzz_session_values, 40),
+                                           (fuzz_bids, 60),
                                            (fuzz_arguments, 14),
                                            (fuzz_files_through_commands, 12)])
 def test_no_door_crashes_and_each_both_accepts_and_refuses(fuzzer, cases):

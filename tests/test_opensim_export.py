@@ -98,7 +98,8 @@ def _session(tmp_path, alpha_hat, t=None, side="left"):
     a["t"] = np.arange(n) * 0.01 if t is None else np.asarray(t, float)
     a["alpha_hat_deg"] = np.asarray(alpha_hat, float)
     a["alpha_true_deg"] = np.asarray(alpha_hat, float) + 1.0
-    a["intensity"] = np.zeros(n)
+    # no press is read where the state is lost (a session file refuses a press without a state)
+    a["intensity"] = np.where(np.all(np.isfinite(a["alpha_hat_deg"]), axis=1), 0.0, np.nan)
     return write_session(tmp_path / "sub-01_task-free_run-1.npz", a, example_metadata(side=side))
 
 

@@ -438,3 +438,75 @@ def test_schema_2_metadata_is_checked(tmp_path, key, value):
     with pytest.raises(SessionFileError) as info:
         write_session(tmp_path / "x.npz", make_arrays(), example_metadata(**{key: value}))
     assert info.value.key == f"metadata.{key}"
+
+
+# --------------------------------------------------------------------------- values readers rely on
+
+def _nan_at(key, index):
+    def change(a, meta):
+        a[key][index] = np.nan
+    return change
+
+
+def _set(key, index, value):
+    def change(a, meta):
+        a[key][index] = value
+    return change
+
+
+def _meta(**kw):
+    def change(a, meta):
+        meta.update(kw)
+    return change
+
+
+def _raw(path, arrays, meta):
+    """A file as another program might write it: numpy alone, past the writer's checks."""
+    with open(path, "wb") as f:
+        np.savez(f, schema=np.str_(SCHEMA), metadata=np.str_(json.dumps(meta)), **arrays)
+    return path
+
+
+@pytest.mark.parametrize("change, key, says", [
+    (_set("t", 5, 0.04), "t", "t[5] = 0.04 after t[4] = 0.04"),                 # a repeated time stamp
+    (_set("t", 5, 0.035), "t", "strictly increasing"),
+    (_nan_at("alpha_hat_deg", (3, 1)), "alpha_hat_deg", "sample 3"),            # one n/a in a TSV
+    (_set("alpha_hat_deg", (0, 0), np.inf), "alpha_hat_deg", "sample 0"),
+    (_set("intensity", 7, 1.5), "intensity", "intensity[7] (t = 0.07 s) is 1.5"),
+    (_set("intensity", 2, -0.1), "intensity", "-0.1"),
+    (_set("intensity", 1, np.inf), "intensity", "inf"),                        # only NaN means "none"
+    (_set("reference_intensity", 0, 1.2), "reference_intensity", "[0, 1]"),
+    (_set("felt_intensity", 4, -0.3), "felt_intensity", "[0, 1]"),
+    (_set("map", (1, 2, 0), 1.01), "map", "map[1, 2, 0] is 1.01"),
+    (_set("reference_map", (0, 0, 0), -0.5), "reference_map", "[0, 1]"),
+    (_set("true_discomfort_map", (3, 4, 2), 2.0), "true_discomfort_map", "[0, 1]"),
+    (_set("ar_deg", 1, -8.0), "ar_deg", "strictly increasing"),                  # a grid step of 0
+    (_meta(resolution_deg=0), "metadata.resolution_deg", "positive"),
+    (_meta(resolution_deg=-4.0), "metadata.resolution_deg", "positive"),
+    (_meta(resolution_deg="4"), "metadata.resolution_deg", "positive"),
+    (_meta(resolution_deg=3.0), "metadata.resolution_deg", "steps by 4.0"),     # not this grid's step
+])
+def test_values_a_reader_cannot_use_are_refused_naming_the_file_and_key(tmp_path, change, key, says):
+    arrays, meta = make_arrays(), example_metadata()
+    change(arrays, meta)
+    e = assert_refused(_raw(tmp_path / "sub-01_task-A_run-1.npz", arrays, meta), key)
+    assert says in str(e)
+    # and the writer never writes one
+    with pytest.raises(SessionFileError) as info:
+        write_session(tmp_path / "w.npz", arrays, meta)
+    assert info.value.key == key and not (tmp_path / "w.npz").exists()
+
+
+@pytest.mark.parametrize("change", [
+    _nan_at("intensity", 3),                                                    # a faulted input
+    lambda a, m: (_nan_at("alpha_hat_deg", (3, 1))(a, m), _nan_at("intensity", 3)(a, m)),   # no state, no press
+    _set("intensity", 0, 0.0), _set("intensity", 1, 1.0), _set("map", (0, 0, 0), 1.0),
+    _set("reference_intensity", 2, 1.0 + 1e-12),                                # rounding, not a level past 1
+    _nan_at("map", (0, 0, 0)), _meta(resolution_deg=4.0),
+])
+def test_the_edges_of_what_a_reader_can_use_still_read(tmp_path, change):
+    arrays, meta = make_arrays(), example_metadata()
+    change(arrays, meta)
+    s = read_session(_raw(tmp_path / "ok.npz", arrays, meta))
+    for k in ("t", "intensity", "alpha_hat_deg", "map"):
+        np.testing.assert_array_equal(s.arrays[k], arrays[k])

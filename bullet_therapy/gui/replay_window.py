@@ -27,7 +27,8 @@ class ReplayWindow:
     """The replay window; `run` plays until the end or until it is closed."""
 
     def __init__(self, path, speed=1.0, root=None, close_at_end=False, strain_map=None):
-        self.replay = Replay(path)
+        # ``path``: a session file, a read `Session` or a `Replay` of one
+        self.replay = path if isinstance(path, Replay) else Replay(path)
         # --strain-map: the right-hand view shows the reference, the strain or the combined map
         self.strain = StrainViews(strain_map) if strain_map is not None else None
         if self.strain is not None:
@@ -161,10 +162,13 @@ def run(file, speed=1.0, close_at_end=False, strain_map=None):
     one line (UsageError, exit 2), not a traceback."""
     from bullet_therapy.errors import UsageError
 
+    # Everything the window will draw is checked before it opens (levels in [0, 1], the grid):
+    # a bad file is one line, and no Tk callback ever meets an out-of-range value.
+    replay = Replay(file)
     try:
         root = tk.Tk(className="bullet_therapy")
     except tk.TclError as e:
         raise UsageError(f"bullet-therapy replay: cannot open a window ({str(e).splitlines()[0]}); "
                          "`bullet-therapy analyze` makes figures without one") from None
-    return ReplayWindow(file, speed=speed, root=root, close_at_end=close_at_end,
+    return ReplayWindow(replay, speed=speed, root=root, close_at_end=close_at_end,
                         strain_map=strain_map).run()
