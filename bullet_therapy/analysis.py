@@ -15,7 +15,8 @@ writes, under ``REPORT``:
   paths (`metrics.baselines`: nothing pressed, a perfect participant) and the along-path
   location of the drawn discomfort, raw and compensated (`metrics.location_shifts`); extra
   columns after those: the compensated scores with the participant's familiarisation gain
-  also divided out (see below), and crossing counts;
+  also divided out (see below), and crossing counts; last, ``n_incomplete``: the row's trials
+  cut short, kept out of its ``n_trials`` and means (`bullet_therapy.table_trials`);
 - ``delays.csv``: one row per trial: its response delay (`metrics.response_delay`), the
   participant's familiarisation delay and gain, the raw and compensated scores and locations;
 - ``fig6.png``/``.pdf``: the average drawn map per task (maximum over AR: AR is locked at 0
@@ -77,6 +78,7 @@ from .metrics import (baselines, intensity_score, location_shifts, map_score, ma
 from .progress import ProgressBar
 from .recovery import STEP_TITLES, STEPS, TARGET_SHARE, pair_twins, twin_key, waterfall
 from .session_file import SessionFileError, read_session, write_session
+from .table_trials import TABLE1_COMPLETENESS, TaskFinder, incomplete_md, split_incomplete
 
 __all__ = ["TABLE1_COLUMNS", "TrialResult", "Report", "compensated_intensity", "rebuild_map",
            "compensate", "find_sessions", "analyze", "run_analyze", "write_fig4",
@@ -337,6 +339,8 @@ class Report:
     recovery: list = field(default_factory=list)     # per raw patient trial (RECOVERY_COLUMNS)
     recovery_table: list = field(default_factory=list)   # per task: the waterfall
     unpaired_twins: list = field(default_factory=list)
+    incomplete: list = field(default_factory=list)   # table_trials.Incomplete: kept out of Table I
+    judged_by_events: list = field(default_factory=list)   # old files whose task was not found
 
 
 def _fam_info(sessions):
@@ -381,11 +385,12 @@ def content_key(session):
     return h.hexdigest()
 
 
-def _task_rows(sessions):
+def _task_rows(sessions, identity=None):
     """Table I's rows of reference trials: ``{row name: [sessions]}``.
 
-    Trials are grouped by task label AND task definition (``task_sha256``; None, for older
-    files, counts as a definition of its own): a custom task that happens to be called "A" is
+    Trials are grouped by task label AND task definition (``task_sha256``, or ``identity(s)``:
+    `table_trials.TaskFinder.identity` finds it for a /1 file from its reference map; None
+    counts as a definition of its own): a custom task that happens to be called "A" is
     not averaged into task A. The most common definition of a label (ties: the first file's)
     keeps the plain label; any other is ``<label>@<first 8 hex digits>`` (more digits if two
     share 8), ``<label>@nohash`` for the files without one. Also returns ``[(label, [row
@@ -393,7 +398,7 @@ def _task_rows(sessions):
     by_label = {}
     for s in sessions:
         label = str(s.metadata.get("task"))
-        sha = s.metadata.get("task_sha256")
+        sha = s.metadata.get("task_sha256") if identity is None else identity(s)
         by_label.setdefault(label, {}).setdefault(sha if isinstance(sha, str) else None, []).append(s)
     rows, splits = {}, []
     for label, defs in by_label.items():
@@ -1088,17 +1093,22 @@ def analyze(directory, out, fig4=None, delay_source="fam", stream=None, strain_m
     sessions = [s for s in sessions if not _is_patient(s)]
     fam = _fam_info([s for s in sessions if s.metadata.get("familiarisation")])
     report.other = [s.path for s in sessions if not _has_reference(s)]
-    groups, report.splits = _task_rows([s for s in sessions if _has_reference(s)])
+    finder = TaskFinder()
+    groups, report.splits = _task_rows([s for s in sessions if _has_reference(s)], finder.identity)
     for label, names in report.splits:
         print(f"analyze: task {label}: {len(names)} different task definitions (task_sha256): "
               f"reported as rows {', '.join(names)}", file=err)
+    # A trial cut short is counted in its row's n_incomplete, never in its n and means.
+    groups, report.incomplete, report.judged_by_events = split_incomplete(groups, finder)
     for name, group in groups.items():
         for s in group:
             report.trials.append(_analyse_trial(s, directory, out, fam, delay_source, name, memo))
     for name in groups:
-        report.table.append(_table_row(name, [r for r in report.trials if r.task == name]))
+        report.table.append({**_table_row(name, [r for r in report.trials if r.task == name]),
+                             "n_incomplete": sum(x.row == name for x in report.incomplete)})
+    groups = {name: group for name, group in groups.items() if group}
 
-    columns = TABLE1_COLUMNS + TABLE1_READINGS + TABLE1_EXTRA
+    columns = TABLE1_COLUMNS + TABLE1_READINGS + TABLE1_EXTRA + TABLE1_COMPLETENESS
     report.files.append(_write_csv(out / "table1.csv", columns, report.table))
     md = _md_table(columns, report.table)
     report.files.append(_atomic_bytes(out / "table1.md", md.encode("utf-8")))
@@ -1245,6 +1255,7 @@ def _write_report_md(report, table_md, delay_source, directory, recovery_text=""
     for label, names in report.splits:
         lines += ["", f"Task {label}: {len(names)} different task definitions (`task_sha256`), reported as "
                   f"separate rows {', '.join(names)} (the most common definition keeps the plain label)."]
+    lines += incomplete_md(report.incomplete, report.judged_by_events, lambda p: _shown(p, directory))
     f3 = lambda v: "n/a" if v is None or not math.isfinite(float(v)) else f"{float(v):.3f}"  # noqa: E731
     lines += ["", "## Table I with each score's floor and ceiling", "",
               "Mean ± sample sd (ddof = 1) over trials of the scores stored in the files (RMSE, lower "
@@ -1346,6 +1357,7 @@ def run_analyze(directory, out, fig4=None, delay_source="fam", stream=None, stra
         return EXIT_USAGE
     tasks = ",".join(r["task"] for r in report.table) or "none"
     apart = f" and {len(report.recovery)} patient trial(s)" if report.patients else ""
+    apart += f" ({len(report.incomplete)} incomplete kept out of Table I)" if report.incomplete else ""
     print(f"{report.out}: {len(report.trials)} trial(s) of task(s) {tasks}{apart} from {report.n_valid} valid "
           f"session file(s) ({len(report.skipped)} broken skipped) in {time.perf_counter() - wall0:.1f} s; "
           f"see {report.out / 'report.md'}")
