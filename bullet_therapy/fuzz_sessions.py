@@ -4,12 +4,14 @@ imported TSV), repeated or backward time stamps, a grid step of 0 or one the axe
 and levels (intensities, maps) outside [0, 1]; beside them the edges that are fine (a level of
 exactly 0 or 1, a NaN press, a state lost where nothing was pressed).
 
-Each mutated file goes through the three readers a user meets, and each must answer in one
+Each mutated file goes through the three readers a user meets, in this process (the command
+line itself is run in subprocesses by `bullet_therapy.fuzz`), and each must answer in one
 line: `session_file.read_session` refuses it naming the file and the key (or reads it, for an
-edge case), ``bullet-therapy analyze`` on a folder of it and a good file skips it in one line
-and analyses the other (exit 0), ``bullet-therapy replay`` refuses it in one line (exit 2;
-without a display even a good file is one line, and `replay.Replay` plays a good one to its
-end). A refusal where the case expected none, or none where it expected one, is a crash.
+edge case); ``analyze`` (`analysis.run_analyze`) on a folder of it and a good file skips it in
+one line and analyses the other (exit 0); ``replay`` (`gui.replay_window.run`, without a
+display) refuses it in one line before any window, where a good file gets as far as the window
+(one line: no display) and `replay.Replay` plays it to its end. A refusal where the case
+expected none, or none where it expected one, is a crash.
 """
 
 from __future__ import annotations
@@ -75,24 +77,56 @@ def mutate_session(arrays, metadata, rng):
     return f"edge: {edge} at {k}", None
 
 
+def _good_session(path):
+    """A small session every reader can use: a press, a reference intensity and a felt one at
+    every sample (so that each level can be spoilt), on a coarse grid replay redraws."""
+    from .session_file import empty_arrays, example_metadata, write_session
+
+    ax = (np.arange(-90, 91, 30.0), np.arange(-20, 161, 30.0), np.arange(0, 145, 30.0))
+    n = 40
+    arrays = empty_arrays(*ax, n=n)
+    arrays["t"] = np.arange(n) * 0.02
+    arrays["alpha_hat_deg"] = np.column_stack([np.zeros(n), np.linspace(10, 70, n), np.full(n, 90.0)])
+    arrays["intensity"] = 0.5 + 0.5 * np.sin(np.arange(n) / 6.0)
+    arrays["reference_intensity"] = arrays["felt_intensity"] = np.linspace(0.0, 1.0, n)
+    return write_session(path, arrays, example_metadata(participant="01", task="A", run=1))
+
+
 def _write_raw(path, arrays, metadata, schema):
     """The file as another program would write it: numpy alone, past the writer's checks."""
     with open(path, "wb") as f:
         np.savez(f, schema=np.str_(schema), metadata=np.str_(json.dumps(metadata)), **arrays)
 
 
-def _command(argv):
-    """``bullet-therapy ARGV`` in this process, without a display: (status, stderr lines)."""
-    from .cli import main
+def _lines(text):
+    return [line for line in text.splitlines() if line.strip()]
 
-    err, display = io.StringIO(), os.environ.pop("DISPLAY", None)
+
+def _analyze(directory, report):
+    """``analyze DIRECTORY --out REPORT``: (exit status, stderr lines)."""
+    from .analysis import run_analyze
+
+    err = io.StringIO()
+    with contextlib.redirect_stdout(io.StringIO()):
+        status = run_analyze(str(directory), str(report), stream=err)
+    return status, _lines(err.getvalue())
+
+
+def _replay(path):
+    """``replay PATH`` without a display: (exit status, stderr lines) as the command line
+    turns them out (a `errors.BadInput` is one line, exit 2)."""
+    from .errors import BadInput
+    from .gui import replay_window
+
+    display = os.environ.pop("DISPLAY", None)
     try:
-        with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
-            status = main(argv)
+        replay_window.run(str(path))
+        return 0, []
+    except BadInput as e:
+        return 2, str(e).splitlines()
     finally:
         if display is not None:
             os.environ["DISPLAY"] = display
-    return status, [line for line in err.getvalue().splitlines() if line.strip()]
 
 
 def _judge_case(path, key, good_dir, report):
@@ -109,11 +143,11 @@ def _judge_case(path, key, good_dir, report):
             return f"read_session refused an edge case: {e}"
         if e.key != key or str(path) not in str(e) or "\n" in str(e):
             return f"read_session's refusal does not name the file and {key}: {e}"
-    status, lines = _command(["analyze", str(good_dir), "--out", str(report)])
+    status, lines = _analyze(good_dir, report)
     wanted = [] if key is None else [f"{path.name}: {key}"]
     if status != 0 or len(lines) != len(wanted) or any(w not in line for w, line in zip(wanted, lines)):
         return f"analyze: exit {status}, stderr {lines!r} (expected exit 0 and {wanted!r})"
-    status, lines = _command(["replay", str(path)])
+    status, lines = _replay(path)
     if status != 2 or len(lines) != 1 or "Traceback" in "".join(lines):
         return f"replay: exit {status}, stderr {lines!r} (expected one line, exit 2)"
     if key is not None and f"{path}: {key}" not in lines[0]:
@@ -132,7 +166,7 @@ def _judge_case(path, key, good_dir, report):
 def fuzz_session_values(cases, seed=0):
     """Mutated values in sound session archives (`mutate_session`) through ``read_session``,
     ``analyze`` and ``replay`` (`_judge_case`)."""
-    from .fuzz import Outcome, _sample_session
+    from .fuzz_outcome import Outcome
     from .session_file import SCHEMA
 
     rng = random.Random(seed)
@@ -141,7 +175,7 @@ def fuzz_session_values(cases, seed=0):
         tmp = Path(tmp)
         study = tmp / "study"
         study.mkdir()
-        good = _sample_session(study / "sub-01_task-A_run-1.npz")
+        good = _good_session(study / "sub-01_task-A_run-1.npz")
         with np.load(good, allow_pickle=False) as z:
             arrays0 = {k: z[k] for k in z.files if k not in ("schema", "metadata")}
             metadata0 = json.loads(str(z["metadata"]))
