@@ -71,6 +71,8 @@ def test_study_wav_holds_every_beep_from_the_first(tmp_path, short_task):
     assert r.returncode == 0, r.stderr
     assert_wav_matches(out / "sub-01" / "sub-01_task-short_run-1.npz")
     assert_wav_matches(out / "sub-01" / "sub-01_task-fam_run-1.npz")
+    # a study shows no strain map, and its files say so
+    assert read_session(out / "sub-01" / "sub-01_task-short_run-1.npz").metadata["strain_map"] is None
 
 
 def test_gui_wav_holds_every_beep_from_the_first(xdisplay, tmp_path, short_task):
@@ -148,6 +150,7 @@ def test_a_signal_ends_a_headless_trial_saved(tmp_path, short_task, sig, status)
     s = read_session(path)
     assert 0.5 < float(s.t[-1]) < 4.0            # ended early, not at the 5 s end of the path
     assert any(e["kind"] == "trial_ended" and signal.Signals(sig).name in e["detail"] for e in s.events)
+    assert s.metadata["ended_by"] == "signal" and s.metadata["completed"] is False   # run again on resume
     assert not journal.exists()
 
 
@@ -260,3 +263,58 @@ def test_session_files_honour_the_umask(tmp_path, short_task):
     finally:
         os.umask(old)
     assert saved.path.stat().st_mode & 0o777 == 0o644
+
+
+# --------------------------------------------------------------------------- --strain-map
+
+@pytest.fixture
+def strain_file(tmp_path):
+    from bullet_therapy.strain_map import THEIR_SHAPE
+
+    path = tmp_path / "strain.npy"
+    values = np.zeros(THEIR_SHAPE)
+    values[23, 15, 22] = 3.0
+    np.save(path, values)
+    return path
+
+
+def test_every_front_end_records_the_strain_map_it_was_given(tmp_path, short_task, strain_file, capsys):
+    import hashlib
+
+    from bullet_therapy.cli import main
+    from bullet_therapy.gui.controller import TrialController
+
+    want = {"path": str(strain_file), "sha256": hashlib.sha256(strain_file.read_bytes()).hexdigest()}
+    # headless: nothing to show it in, so the record is what the option does
+    assert main(["trial", "--headless", "--task", short_task, "--audio", "none", "--strain-map", str(strain_file),
+                 "--out", str(tmp_path / "headless")]) == 0
+    assert read_session(tmp_path / "headless" / "sub-01_task-short_run-1.npz").metadata["strain_map"] == want
+    # the GUI's trials (the operator window hands its TrialSpec, --strain-map and all, to its controller)
+    ctl = TrialController()
+    ctl.open(TrialSpec(task=short_task, audio="none", strain_map=str(strain_file), out=str(tmp_path / "gui")))
+    try:
+        ctl.go()
+        ctl.end("operator")
+        saved = ctl.save()
+    finally:
+        ctl.close()
+    assert read_session(saved.path).metadata["strain_map"] == want
+    # none given: null
+    assert main(["trial", "--headless", "--task", short_task, "--audio", "none", "--out", str(tmp_path / "none")]) == 0
+    assert read_session(tmp_path / "none" / "sub-01_task-short_run-1.npz").metadata["strain_map"] is None
+
+
+def test_a_strain_map_that_cannot_be_read_is_one_line_before_the_trial_runs(tmp_path, short_task, capsys):
+    from bullet_therapy.cli import main
+    from bullet_therapy.strain_map import StrainMapError
+
+    gone = tmp_path / "gone.npy"
+    assert main(["trial", "--headless", "--task", short_task, "--strain-map", str(gone),
+                 "--out", str(tmp_path / "runs")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "gone.npy: strain map: cannot read it" in err[0]
+    assert not (tmp_path / "runs").exists()
+    # the trial itself checks too (the GUI's set-up, a file gone since the command line looked)
+    with pytest.raises(StrainMapError, match="gone.npy: strain map"):
+        Trial.open(TrialSpec(task=short_task, audio="none", strain_map=str(gone), out=str(tmp_path / "runs")))
+    assert not list((tmp_path / "runs").glob("*"))
