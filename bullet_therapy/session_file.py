@@ -568,8 +568,9 @@ def read_session(path) -> Session:
     """Read and check one trial file.
 
     Everything wrong with a file (not an archive, truncated, a pickle, another schema, broken
-    or incomplete metadata, a missing or mis-shaped array) raises SessionFileError naming the
-    file and the key; nothing in the file is ever unpickled.
+    or incomplete metadata, a missing or mis-shaped array, values its readers cannot use:
+    `validate_arrays`, ``resolution_deg``) raises SessionFileError naming the file and the
+    key; nothing in the file is ever unpickled.
     """
     path = Path(path)
     where = path

@@ -41,6 +41,8 @@ def ended_by(metadata):
     'signal'
     >>> ended_by({"events": [{"t": 3.0, "kind": "trial_ended", "detail": "by the operator"}]})
     'operator_end'
+    >>> ended_by({"events": [{"t": 2.0, "kind": "trial_ended", "detail": "by the SIGTERM"}]})   # the GUI's
+    'signal'
     >>> ended_by({"recovered": True, "events": []})
     'fault'
     >>> ended_by({"events": []})
@@ -56,7 +58,8 @@ def ended_by(metadata):
             continue
         kind = event.get("kind")
         if kind == "trial_ended":
-            return "signal" if str(event.get("detail", "")).startswith("SIG") else "operator_end"
+            detail = str(event.get("detail", ""))
+            return "signal" if detail.startswith(("SIG", "by the SIG")) else "operator_end"
         if kind in _EVENT_ENDINGS:
             return _EVENT_ENDINGS[kind]
     return "path_end"
