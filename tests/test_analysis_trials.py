@@ -140,15 +140,15 @@ def test_files_from_before_completed_are_judged_by_their_reference_and_their_tas
 
 def test_a_schema_1_file_joins_the_row_of_the_task_whose_reference_map_it_carries(tmp_path, capsys):
     out = tmp_path / "runs"
-    for seed in (0, 1):
-        assert run_trial(TrialSpec(task="A", seed=seed, audio="none", out=str(out))) == 0
+    assert run_trial(TrialSpec(task="A", audio="none", out=str(out))) == 0
     capsys.readouterr()
     new = out / "sub-01_task-A_run-1.npz"
+    # the same trial as the /1 reader's upgrade path expects an older file: without what /2 added
     old = out / "sub-01_task-A_run-2.npz"
-    meta = json.loads(str(members(old)["metadata"]))
+    meta = json.loads(str(members(new)["metadata"]))
     for k in METADATA_ADDED_IN_2 + ("ended_by", "completed", "strain_map"):
         meta.pop(k, None)
-    rewrite(old, old, meta, drop=ARRAYS_ADDED_IN_2, schema=OLD_SCHEMAS[0])
+    rewrite(new, old, {**meta, "run": 2}, drop=ARRAYS_ADDED_IN_2, schema=OLD_SCHEMAS[0])
     s = read_session(old)
     assert s.schema == OLD_SCHEMAS[0] and s.metadata["task_sha256"] is None
     report = tmp_path / "report"
