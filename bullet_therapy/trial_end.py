@@ -41,6 +41,8 @@ def ended_by(metadata):
     'signal'
     >>> ended_by({"events": [{"t": 3.0, "kind": "trial_ended", "detail": "by the operator"}]})
     'operator_end'
+    >>> ended_by({"events": [{"t": 2.0, "kind": "trial_ended", "detail": "by the SIGTERM"}]})   # the GUI's
+    'signal'
     >>> ended_by({"recovered": True, "events": []})
     'fault'
     >>> ended_by({"events": []})
@@ -56,7 +58,8 @@ def ended_by(metadata):
             continue
         kind = event.get("kind")
         if kind == "trial_ended":
-            return "signal" if str(event.get("detail", "")).startswith("SIG") else "operator_end"
+            detail = str(event.get("detail", ""))
+            return "signal" if detail.startswith(("SIG", "by the SIG")) else "operator_end"
         if kind in _EVENT_ENDINGS:
             return _EVENT_ENDINGS[kind]
     return "path_end"
@@ -79,17 +82,21 @@ def reached_final(alpha_ref_deg, final_waypoint_deg, tolerance_deg=FINAL_TOLERAN
 
 def completed(metadata, alpha_ref_deg=None, final_waypoint_deg=None):
     """``metadata["completed"]`` when the file has it; otherwise `reached_final` (False when
-    the final waypoint is not known).
+    the final waypoint is not known). A trial that is run again (`needs_rerun`: a signal, or
+    a crash assembled by ``recover``, whose journal header never says how it ended) is never
+    complete, wherever its reference got to: its rerun is the trial that counts.
 
     >>> completed({"completed": False}, [[0, 60, 90]], [0, 60, 90])
     False
     >>> completed({}, [[0, 60, 90]], [0, 60, 90])
     True
+    >>> completed({"recovered": True}, [[0, 60, 90]], [0, 60, 90])
+    False
     """
     value = metadata.get("completed")
     if value is not None:
         return bool(value)
-    if alpha_ref_deg is None or final_waypoint_deg is None:
+    if alpha_ref_deg is None or final_waypoint_deg is None or needs_rerun(metadata):
         return False
     return reached_final(alpha_ref_deg, final_waypoint_deg)
 
