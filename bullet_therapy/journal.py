@@ -240,7 +240,8 @@ def recover(path, out=None):
         columns[key] = block[:, 0].copy() if n == 1 else block.copy()
         col += n
     t_end = float(columns["t"][-1]) if len(columns["t"]) else 0.0
-    metadata = {**meta0, "run": run, "recovered": True,
+    # A crash ended it: nobody chose to, and the loop never said the path was delivered.
+    metadata = {**meta0, "run": run, "recovered": True, "ended_by": "fault", "completed": False,
                 "events": list(events) + [{"t": t_end, "kind": "recovered",
                                            "detail": f"assembled from {path.name}"}]}
     try:

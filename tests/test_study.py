@@ -2,6 +2,7 @@
 analysis), its seeds, its manifest and resuming after damage."""
 
 import json
+import re
 import os
 import shutil
 import subprocess
@@ -55,7 +56,8 @@ def test_study_writes_bids_files_and_a_manifest(study):
     assert [x["invocation"]["command"] for x in lines if "invocation" in x] == [
         f"bullet-therapy study --participants 2 --repetitions 1 --tasks A --out {out} --seed 7 "
         "--audio none --side left --jobs 2"]
-    assert "4/4 trials" in r.stderr and "4.0" not in r.stderr        # whole trials
+    # whole trials: "4/4 trials", never "4.0/4.0" (the elapsed seconds may well read 4.0)
+    assert "4/4 trials" in r.stderr and not re.search(r"\d\.\d+/\d", r.stderr)
     for pid, k in (("01", 1), ("02", 2)):
         assert m["participants"][pid]["model"] == Cohort(7).model(k).to_dict()
         for label in ("fam", "A"):

@@ -72,7 +72,7 @@ def test_a_hold_that_outlasts_its_timeout_is_hold_limit(short_path, world):
     assert not trial_end.needs_rerun(meta)               # a result about the person: kept
 
 
-def test_the_journal_header_says_nothing_of_the_ending_and_recover_reads_as_a_fault(tmp_path, short_path):
+def test_the_journal_header_says_nothing_of_the_ending_and_recover_writes_a_fault(tmp_path, short_path):
     trial = Trial.open(TrialSpec(task=short_path, audio="none", out=str(tmp_path)))
     try:
         trial.begin()
@@ -84,12 +84,16 @@ def test_the_journal_header_says_nothing_of_the_ending_and_recover_reads_as_a_fa
     finally:
         trial.close()                       # never saved, as if the process died: the journal is all
     s = read_session(recover(journal))
-    assert s.metadata["recovered"] is True and "ended_by" not in s.metadata
+    assert s.metadata["recovered"] is True
+    assert (s.metadata["ended_by"], s.metadata["completed"]) == ("fault", False)
     assert trial_end.ended_by(s.metadata) == "fault" and trial_end.needs_rerun(s.metadata)
     task = load_task(short_path)
     assert trial_end.completed(s.metadata, s.alpha_ref_deg, task.waypoints_deg[-1]) is False
-    # even a crash after the reference reached the end is no complete trial: it is run again
-    assert trial_end.completed(s.metadata, [task.waypoints_deg[-1]], task.waypoints_deg[-1]) is False
+    # a recovered file of the version before (no keys): even a crash after the reference reached
+    # the end is no complete trial: it is run again
+    old = {k: v for k, v in s.metadata.items() if k not in ("ended_by", "completed")}
+    assert trial_end.ended_by(old) == "fault"
+    assert trial_end.completed(old, [task.waypoints_deg[-1]], task.waypoints_deg[-1]) is False
 
 
 @pytest.mark.parametrize("how, want", [("operator", "operator_end"), ("SIGTERM", "signal"),
