@@ -28,10 +28,12 @@ run: setup
 	$(PY) run_app.py
 
 # ruff first (zero findings, configured in pyproject.toml); pytest exits 5 when it collects
-# no test: not a failure of the code under test.
+# no test: not a failure of the code under test. The suite runs on every core (pytest-xdist),
+# a test file to a worker so that a file's shared fixtures are built once: on the 2-core
+# reference machine 6-7 min instead of 9-10 min in one process.
 test: setup
 	$(PY) -m ruff check .
-	$(PY) -m pytest; rc=$$?; if [ $$rc -eq 5 ]; then rc=0; fi; exit $$rc
+	$(PY) -m pytest -n auto --dist loadfile; rc=$$?; if [ $$rc -eq 5 ]; then rc=0; fi; exit $$rc
 
 # The quick benchmarks; bench/bench_gui.py (needs an X server), bench_study.py and
 # bench_memory.py take minutes and are run by hand (README, Measured figures).
