@@ -36,7 +36,7 @@ test: setup
 	$(PY) -m pytest -n auto --dist loadfile; rc=$$?; if [ $$rc -eq 5 ]; then rc=0; fi; exit $$rc
 
 # The quick benchmarks; bench/bench_gui.py (needs an X server), bench_study.py and
-# bench_memory.py take minutes and are run by hand (README, Measured figures).
+# bench_memory.py take minutes and are run by hand (docs/speed.md).
 bench: setup
 	$(PY) bench/bench_map.py
 	$(PY) bench/bench_step.py --tasks --sensitivity

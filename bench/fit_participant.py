@@ -10,7 +10,7 @@ What is fitted, and on what (issue 10; docs/participant_model.md): the populatio
 trials**, over the default cohort (`bullet-therapy study --participants 10 --repetitions 5
 --seed 0`: the same participants, models and trial seeds). Everything else in the model has a
 source or is a stated a-priori value; B's and C's scores and every map score are then
-*predictions* (README, Table I).
+*predictions* (docs/science.md, Table I).
 
 The trials are replayed offline (`bullet_therapy.cohort_replay`) on the estimated path of a
 real task-A trial, recorded once with ``--record`` in ``bench/data/path-<task>-<side>.npz``
@@ -162,7 +162,7 @@ def main(argv=None):
           f"mean delay {check['delay_s_A']:.3f} s (target 1.4)")
     for name in check["pinned"]:
         print(f"  {name}: held at the bound of its plausible range; its target is NOT met "
-              f"(the README says why)")
+              f"(docs/science.md says why)")
     return 0
 
 

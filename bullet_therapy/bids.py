@@ -263,7 +263,7 @@ def export_bids(path, out, skipped=None) -> list:
     Every session is read (and checked) before anything is written; a bad one raises
     SessionFileError naming it, two sessions with the same subject, task and run BidsError.
     In a folder, the copies `analyze` makes (`analysis.is_derived`: delay- or gain-compensated,
-    corrected; e.g. a report written into the study folder, as the README does) are not
+    corrected; e.g. a report written into the study folder, as the README's tour does) are not
     recordings and are left out, appended to ``skipped`` when given. The dataset is written
     into a hidden folder beside ``out`` and renamed to ``out`` at the end (`_write_dataset`),
     so that a failed export (a full disk) leaves nothing that looks complete.

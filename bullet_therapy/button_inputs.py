@@ -64,7 +64,7 @@ DIGIT_LEVELS = {str(d): (d if d else 10) / 10 for d in range(10)}
 DIGIT_LEVELS.update({f"KP_{d}": DIGIT_LEVELS[str(d)] for d in range(10)})
 _ARROWS = {"Up": +1, "KP_Up": +1, "Down": -1, "KP_Down": -1}
 
-# For the README and the GUI's help line: (keys, what they do).
+# For docs/inputs.md's key table and the GUI's help line: (keys, what they do).
 KEY_TABLE = (
     ("1 ... 9", "hold: pressed to 10 % ... 90 %"),
     ("0", "hold: pressed fully in, 100 %"),

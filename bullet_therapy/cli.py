@@ -111,7 +111,7 @@ def _trial_options(p):
                    help="A, B, C (the paper's tasks, easiest to hardest), free (no reference: the "
                         "compliant functionality test), fam (familiarisation: learn the beep rate, "
                         "measure gain and delay), or the path of a task JSON file (format in the "
-                        "README). Default: A")
+                        "docs/formats.md). Default: A")
     g.add_argument("--input", default="sim", type=_input_source, metavar="SOURCE",
                    help="the participant's button: keyboard, slider (on-screen), sim (the simulated "
                         "participant), or serial:PORT / serial:auto (a potentiometer board). Default: sim")

@@ -4,7 +4,7 @@
 Each fuzzer feeds seeded random input to the real entry point and sorts the outcomes into
 *accepted*, *refused* (the documented error: one line, naming the thing and the field) and
 *crashed* (anything else: a bug). The test suite runs a short, time-bounded pass; the long
-pass is ``python -m bullet_therapy.fuzz --cases 10000`` (see the README for the counts).
+pass is ``python -m bullet_therapy.fuzz --cases 10000`` (see docs/safety.md for the counts).
 """
 
 from __future__ import annotations

@@ -289,8 +289,9 @@ def test_a_big_motion_table_is_streamed_with_a_progress_bar(study, tmp_path, mon
 
 
 def test_the_readme_order_analyze_into_the_study_then_export(study, tmp_path):
-    """README: `analyze study --out study/report`, then `export study --bids DIR`. The report's
-    compensated copies are analyze's, not recordings: left out, said on the line."""
+    """The README's tour and docs/commands/export.md: `analyze study --out study/report`, then
+    `export study --bids DIR`. The report's compensated copies are analyze's, not recordings:
+    left out, said on the line."""
     src = tmp_path / "study"
     shutil.copytree(study[1], src)
     r = cli("analyze", str(src), "--out", str(src / "report"), "--delay-source", "response")

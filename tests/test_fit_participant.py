@@ -41,4 +41,4 @@ def test_the_recorded_paths_are_of_the_shipped_tasks():
         task = load_task(name)
         assert abs(t[-1] - task.path_duration_s) < 0.02
         err = np.abs(alpha - task.alpha_ref(t))
-        assert err[:, 1:].max() < 3.0      # tracking within the README's bound
+        assert err[:, 1:].max() < 3.0      # tracking within docs/speed.md's bound

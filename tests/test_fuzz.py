@@ -1,4 +1,4 @@
-"""A short pass of every fuzzer (the long one is `python -m bullet_therapy.fuzz`, in the README).
+"""A short pass of every fuzzer (the long one is `python -m bullet_therapy.fuzz`, in docs/safety.md).
 
 The in-process doors (serial lines, task definitions, session files) take thousands of cases;
 the argument and file-command doors run the real command line in a subprocess per case
