@@ -131,6 +131,7 @@ def synthetic_study(tmp_path_factory):
     return root
 
 
+@pytest.mark.slow
 def test_table1_is_the_mean_of_the_files_own_scores(synthetic_study, tmp_path, capsys):
     out = tmp_path / "report"
     assert run_analyze(str(synthetic_study), str(out)) == 0
@@ -181,6 +182,7 @@ def test_table1_is_the_mean_of_the_files_own_scores(synthetic_study, tmp_path, c
     assert "Table I" in (out / "report.md").read_text()
 
 
+@pytest.mark.slow
 def test_table1_columns_follow_design_section_5_and_locations_see_the_delay(synthetic_study, tmp_path):
     from bullet_therapy.analysis import TABLE1_READINGS
 
@@ -209,12 +211,14 @@ def test_table1_columns_follow_design_section_5_and_locations_see_the_delay(synt
         assert float(r["map_score_perfect"]) < float(r["map_score_nothing"])
 
 
+@pytest.mark.slow
 def test_the_trials_own_delay_on_request(synthetic_study, tmp_path):
     report = analyze(synthetic_study, tmp_path / "report", delay_source="response")
     for r in report.trials:
         assert r.delay_compensation_s == r.delay_s
 
 
+@pytest.mark.slow
 def test_familiarisation_delay_and_gain_correction(synthetic_study, tmp_path):
     out = tmp_path / "report"
     report = analyze(synthetic_study, out, delay_source="fam")
@@ -224,6 +228,7 @@ def test_familiarisation_delay_and_gain_correction(synthetic_study, tmp_path):
     assert b.map_score_gain_corrected < 0.5 * b.map_score_compensated
 
 
+@pytest.mark.slow
 def test_fig4_on_request(synthetic_study, tmp_path):
     out = tmp_path / "report"
     assert run_analyze(str(synthetic_study), str(out), fig4=["sub-02_task-B_run-1"]) == 0
@@ -239,6 +244,7 @@ def _map_key(alpha_deg, intensity, resolution_deg, widths_deg):
     return h.hexdigest()
 
 
+@pytest.mark.slow
 def test_each_distinct_map_is_drawn_once_in_an_analyze_run(synthetic_study, tmp_path, monkeypatch):
     # Every map drawn from samples goes through DiscomfortMap.from_samples; what the analysis
     # must draw is derived here from the files and DESIGN.md sections 3 and 5 alone.
@@ -270,6 +276,7 @@ def test_each_distinct_map_is_drawn_once_in_an_analyze_run(synthetic_study, tmp_
     assert sorted(calls.values()) == [1] * len(expected)
 
 
+@pytest.mark.slow
 def test_a_broken_file_is_named_in_one_line_and_skipped(synthetic_study, tmp_path, capsys):
     root = tmp_path / "study"
     shutil.copytree(synthetic_study, root)
@@ -297,6 +304,7 @@ def test_no_valid_session_exits_2_in_one_line(tmp_path, capsys):
         run_analyze(str(tmp_path / "nothing"), str(tmp_path / "r"))
 
 
+@pytest.mark.slow
 def test_a_report_inside_the_study_folder_is_not_read_back(synthetic_study, tmp_path):
     root = tmp_path / "study"
     shutil.copytree(synthetic_study, root)
@@ -306,6 +314,7 @@ def test_a_report_inside_the_study_folder_is_not_read_back(synthetic_study, tmp_
     assert len(second.derived) == 16     # compensated/ and gain_compensated/
 
 
+@pytest.mark.slow
 def test_a_symlink_or_a_byte_identical_copy_is_not_another_trial(synthetic_study, tmp_path, capsys):
     root = tmp_path / "study"
     shutil.copytree(synthetic_study, root)
@@ -337,6 +346,7 @@ def test_a_symlink_or_a_byte_identical_copy_is_not_another_trial(synthetic_study
     assert capsys.readouterr().err.strip().splitlines() == lines
 
 
+@pytest.mark.slow
 def test_a_content_identical_copy_is_not_another_trial(synthetic_study, tmp_path):
     root = tmp_path / "study"
     shutil.copytree(synthetic_study, root)
@@ -360,6 +370,7 @@ def test_a_content_identical_copy_is_not_another_trial(synthetic_study, tmp_path
     assert {r["task"]: r["n_trials"] for r in read_csv(tmp_path / "report2" / "table1.csv")} == {"A": "4", "B": "5"}
 
 
+@pytest.mark.slow
 def test_a_custom_task_with_a_taken_label_is_its_own_row(tmp_path):
     root = tmp_path / "study"
     sha_a, sha_b, custom = "a" * 64, "b" * 64, "f" * 64

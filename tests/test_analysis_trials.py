@@ -20,6 +20,8 @@ from bullet_therapy.session_file import (ARRAYS_ADDED_IN_2, METADATA_ADDED_IN_2,
                                          write_session)
 from bullet_therapy.trial import TrialSpec
 
+pytestmark = [pytest.mark.sim, pytest.mark.cli]
+
 ROOT = Path(__file__).resolve().parents[1]
 SHORT = {"name": "short", "start_deg": [0, 40, 90], "waypoints_deg": [[0, 40, 90], [0, 56, 90]],
          "speed_deg_s": 4.0, "clouds": [{"center_deg": [0, 48, 90], "intensity": 0.9}]}

@@ -13,11 +13,10 @@ import sys
 import textwrap
 import time
 import types
-import wave
 
 import numpy as np
 import pytest
-from scipy.ndimage import maximum_filter1d
+from conftest import beep_segments, read_wav
 
 from bullet_therapy import audio
 from bullet_therapy.audio import (
@@ -36,20 +35,6 @@ def _i_ref(t):
     return float(np.clip(np.interp(t, [0.0, 1.0, 4.0, 5.0, 7.0, 9.0], [0, 0, 1, 1, 0.2, 0.2]), 0, 1))
 
 
-def _segments(x, rate):
-    """(start, stop) sample indices of the beeps in ``x``, from its envelope."""
-    x = np.asarray(x, dtype=float)
-    env = maximum_filter1d(np.abs(x), size=max(3, int(rate / 1000)) | 1)  # one 1 kHz cycle
-    peak = env.max()
-    if peak == 0:
-        return []
-    on = np.flatnonzero(env > 0.05 * peak)
-    cuts = np.flatnonzero(np.diff(on) > int(0.005 * rate))
-    starts = np.r_[on[0], on[cuts + 1]]
-    stops = np.r_[on[cuts], on[-1]] + 1
-    return list(zip(starts.tolist(), stops.tolist()))
-
-
 def _pitch(x, rate):
     n = 1 << 18
     spectrum = np.abs(np.fft.rfft(np.asarray(x, float) * np.hanning(len(x)), n))
@@ -58,7 +43,7 @@ def _pitch(x, rate):
 
 def _check_beeps(x, rate, t0_sample, expected_onsets, i_ref_at, n_total=None):
     """Recover the beeps of ``x`` and check them against the law; returns the onset errors."""
-    segs = _segments(x, rate)
+    segs = beep_segments(x, rate)
     rec = np.array([a - t0_sample for a, _ in segs]) / rate
     assert len(rec) == len(expected_onsets), (rec, expected_onsets)
     errors = rec - np.asarray(expected_onsets)
@@ -217,7 +202,7 @@ def test_next_onset_lets_a_late_loop_keep_time():
     sink, stream, onsets = _sd_session(lag_s=0.25, pass_next=False)
     late = np.array(sink._errors[1:])
     assert np.all(late > 0.1) and sink.jitter.max_abs_s < 0.25
-    segs = _segments(stream.samples(), 48000)
+    segs = beep_segments(stream.samples(), 48000)
     rec = (np.array([a for a, _ in segs]) - sink.frame0) / 48000
     np.testing.assert_allclose(rec[1:] - onsets[1:], late, atol=TOL)
 
@@ -303,7 +288,7 @@ def test_sounddevice_pause_holds_beeps_and_resume_rebinds():
     frame0 = sink.frame0
     wall_to(clock() + 2.0)
     x = stream.samples()
-    segs = _segments(x[mark + 512:], 48000)
+    segs = beep_segments(x[mark + 512:], 48000)
     assert len(segs) == 1
     onset = (segs[0][0] + mark + 512 - frame0) / 48000
     assert abs(onset - 1.6) < TOL
@@ -357,6 +342,7 @@ class FakeSimpleaudio:
         return p
 
 
+@pytest.mark.slow
 def test_simpleaudio_starts_each_beep_ahead_by_the_measured_latency():
     sa = FakeSimpleaudio(latency=0.08)
     sink = SimpleaudioSink(sa)
@@ -393,7 +379,7 @@ def test_simpleaudio_starts_each_beep_ahead_by_the_measured_latency():
         assert abs((nxt - prev) - (1.6 - _i_ref(t_end))) < TOL
     for _, data, rate, _ in calls:    # each buffer is one whole beep: length and pitch
         x = np.frombuffer(data, dtype="<i2").astype(float)
-        (a, b), = _segments(x, rate)
+        (a, b), = beep_segments(x, rate)
         assert abs((b - a) / rate - 0.3) < TOL and abs(len(x) / rate - 0.3) < 1e-4
         assert abs(_pitch(x, rate) - 1000.0) < 2.0
         assert abs(np.max(np.abs(x)) / 32767 - FULL) < 0.01
@@ -404,6 +390,7 @@ def test_simpleaudio_starts_each_beep_ahead_by_the_measured_latency():
           f" measured jitter {sink.jitter}; timer {sink.timer_jitter}")
 
 
+@pytest.mark.slow
 def test_simpleaudio_volume_and_mute():
     sa = FakeSimpleaudio(latency=0.01)
     sink = SimpleaudioSink(sa, lead_s=0.02)
@@ -428,6 +415,7 @@ def test_simpleaudio_volume_and_mute():
     assert sink.onsets_played == [0.0, 0.4, 0.8]
 
 
+@pytest.mark.slow
 def test_simpleaudio_pause_holds_beeps_and_resume_rebinds():
     sa = FakeSimpleaudio(latency=0.01)
     sink = SimpleaudioSink(sa, lead_s=0.05)
@@ -452,12 +440,6 @@ def test_simpleaudio_pause_holds_beeps_and_resume_rebinds():
 
 # --------------------------------------------------------------------------- wav
 
-def _read_wav(path):
-    with wave.open(str(path), "rb") as w:
-        assert (w.getnchannels(), w.getsampwidth()) == (1, 2)
-        return np.frombuffer(w.readframes(w.getnframes()), dtype="<i2").astype(float), w.getframerate()
-
-
 def test_wav_track_carries_the_law(tmp_path):
     path = tmp_path / "sub-01_task-A_run-1.wav"
     sink, msg = open_audio("wav", path)
@@ -468,7 +450,7 @@ def test_wav_track_carries_the_law(tmp_path):
                                                          [_i_ref(k * T_S) for k in range(901)]))
     sink.close(duration)
     assert sink.written == path and os.listdir(tmp_path) == [path.name]
-    x, rate = _read_wav(path)
+    x, rate = read_wav(path)
     assert rate == 44100 and x.size == round(duration * rate)
     errors = _check_beeps(x, rate, 0, onsets, _i_ref, n_total=x.size)
     assert sink.onsets_played == pytest.approx(list(onsets))
@@ -487,8 +469,8 @@ def test_wav_volume_and_mute_change_the_rendered_amplitude(tmp_path):
     sink.schedule([], 1.8)                # told ahead as next_onset
     sink.schedule([1.8], None)            # then emitted: played once
     p = sink.save(tmp_path / "x.wav", 2.2)
-    x, rate = _read_wav(p)
-    segs = _segments(x, rate)
+    x, rate = read_wav(p)
+    segs = beep_segments(x, rate)
     assert [a / rate for a, _ in segs] == pytest.approx([0.0, 0.6, 1.8], abs=TOL)
     peaks = [np.max(np.abs(x[a:b])) / 32767 for a, b in segs]
     np.testing.assert_allclose(peaks, [FULL, FULL / 2, FULL], atol=0.01)

@@ -16,6 +16,8 @@ from bullet_therapy.session_file import SessionFileError, example_metadata, read
 
 from cli_helpers import ROOT, cli, one_line_exit_2
 
+pytestmark = [pytest.mark.cli]
+
 
 @pytest.mark.parametrize("pid", ["日本", "", "a" * 300, "a b c", "sub-01", "x_y"])
 def test_participant_ids_are_bids_labels_or_refused(tmp_path, pid):

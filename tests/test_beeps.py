@@ -3,10 +3,10 @@ against the samples of a rendered WAV file, never against the code's own output.
 
 import math
 import os
-import wave
 
 import numpy as np
 import pytest
+from conftest import beep_segments, read_wav
 from hypothesis import given, settings, strategies as st
 
 from bullet_therapy import beeps
@@ -163,20 +163,9 @@ def test_every_gap_follows_the_law(pieces, t_s):
 # --------------------------------------------------------------------------- rendered audio
 
 def _read_wav(path):
-    with wave.open(str(path), "rb") as w:
-        assert (w.getnchannels(), w.getsampwidth(), w.getframerate()) == (1, 2, RATE)
-        return np.frombuffer(w.readframes(w.getnframes()), dtype="<i2").astype(float)
-
-
-def _segments(x, min_gap=44):
-    """(start, stop) of the runs of sound, splitting at >= 1 ms of digital silence."""
-    nz = np.flatnonzero(x)
-    if nz.size == 0:
-        return []
-    cuts = np.flatnonzero(np.diff(nz) > min_gap)
-    starts = np.r_[nz[0], nz[cuts + 1]]
-    stops = np.r_[nz[cuts], nz[-1]] + 1
-    return list(zip(starts, stops))
+    x, rate = read_wav(path)
+    assert rate == RATE
+    return x
 
 
 def _pitch(x):
@@ -196,7 +185,7 @@ def test_rendered_wav_carries_the_law(tmp_path):
     x = _read_wav(path)
     assert x.size == round(duration * RATE)
 
-    segs = _segments(x)
+    segs = beep_segments(x, RATE, exact=True)
     assert len(segs) == len(onsets)
     rec = np.array([a for a, _ in segs]) / RATE
     assert rec[0] < 0.001  # sample 0 is session time 0

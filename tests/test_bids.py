@@ -18,6 +18,8 @@ from bullet_therapy.session_file import (ARRAY_KEYS, empty_arrays, example_metad
 
 from cli_helpers import cli, one_line_exit_2
 
+pytestmark = [pytest.mark.cli]
+
 TINY = {"name": "tiny", "start_deg": [0, 40, 90], "waypoints_deg": [[0, 40, 90], [0, 43, 90]],
         "speed_deg_s": 3.0, "clouds": [{"center_deg": [0, 42, 90], "intensity": 0.8}]}
 MOTION = "sub-01/motion/sub-01_task-tiny_tracksys-robot_run-1"

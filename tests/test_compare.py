@@ -15,6 +15,8 @@ from bullet_therapy.session_file import empty_arrays, example_metadata, read_ses
 from cli_helpers import ROOT, cli
 from cli_helpers import one_line_exit_2 as _one_line_exit_2
 
+pytestmark = [pytest.mark.cli]
+
 AXES = (np.arange(-8, 9, 4.0), np.arange(20, 61, 4.0), np.arange(80, 101, 4.0))
 
 

@@ -1,7 +1,6 @@
 """The operator window's trial logic without a window (bullet_therapy.gui.controller): a real
 trial through the real lifecycle, paced by a fake wall clock that the test moves on."""
 
-import json
 import os
 import signal
 import subprocess
@@ -16,16 +15,9 @@ from bullet_therapy.gui.controller import TrialController
 from bullet_therapy.session_file import read_session
 from bullet_therapy.trial import TrialSpec
 
+pytestmark = [pytest.mark.sim]
+
 ROOT = Path(__file__).resolve().parents[1]
-
-
-@pytest.fixture
-def short_task(tmp_path):
-    path = tmp_path / "short.json"
-    path.write_text(json.dumps({
-        "name": "short", "start_deg": [0, 40, 90], "waypoints_deg": [[0, 40, 90], [0, 52, 90]],
-        "speed_deg_s": 4.0, "clouds": [{"center_deg": [0, 48, 90], "intensity": 0.9}]}))
-    return str(path)
 
 
 class Clock:

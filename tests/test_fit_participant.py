@@ -10,9 +10,12 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from bullet_therapy.participant import ParticipantModel, Population
 from bullet_therapy.tasks import load_task
+
+pytestmark = [pytest.mark.sim, pytest.mark.cli]
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -11,6 +11,8 @@ from bullet_therapy.fuzz import (fuzz_arguments, fuzz_bids, fuzz_files_through_c
 from bullet_therapy.fuzz_json import fuzz_json_numbers
 from bullet_therapy.fuzz_sessions import fuzz_session_values
 
+pytestmark = [pytest.mark.cli]
+
 
 @pytest.mark.parametrize("fuzzer, cases", [(fuzz_serial, 5000), (fuzz_tasks, 2000),
                                            (fuzz_patients, 2000), (fuzz_strain_maps, 300),

@@ -13,6 +13,8 @@ from bullet_therapy.shoulder import BraceTie, RANGES_DEG, elbow_pose
 from bullet_therapy.tasks import Task
 from bullet_therapy.world import DT, HumanArm, Placement, TherapyWorld
 
+pytestmark = [pytest.mark.sim]
+
 C_GLOBAL = np.array([-0.48, 0.63, 0.71])      # a hand-made centre, base frame (m)
 C_LOCAL = np.array([0.004, -0.006, 0.352])    # the same point in the moving frame (a tilted brace)
 

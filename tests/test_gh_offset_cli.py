@@ -4,10 +4,13 @@ the real command line (argparse alone takes it for an option and says "expected 
 import json
 
 import numpy as np
+import pytest
 
 from bullet_therapy.cli import _join_negative_values, build_parser
 from bullet_therapy.session_file import read_session
 from cli_helpers import cli, one_line_exit_2
+
+pytestmark = [pytest.mark.sim, pytest.mark.cli]
 
 
 def _tiny_task(tmp_path):

@@ -24,22 +24,10 @@ from gui_helpers import press_button, shot
 ROOT = Path(__file__).resolve().parents[1]
 from conftest import SHOTS  # noqa: E402
 
-pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
+pytestmark = [pytest.mark.sim, pytest.mark.gui, pytest.mark.filterwarnings("ignore::DeprecationWarning")]
 
 
 # ----------------------------------------------------------------------------- fixtures
-
-@pytest.fixture
-def short_task(tmp_path):
-    """A 9 s task that starts at the edge of a discomfort cloud: the simulated participant
-    presses within a few seconds, so the map grows early."""
-    path = tmp_path / "near.json"
-    path.write_text(json.dumps({
-        "name": "near", "description": "test task: PE 40 -> 70 at SE 90 through a cloud",
-        "start_deg": [0, 40, 90], "waypoints_deg": [[0, 40, 90], [0, 70, 90]],
-        "speed_deg_s": 4.0, "clouds": [{"center_deg": [0, 48, 90], "intensity": 0.9}]}))
-    return str(path)
-
 
 def _app(tmp_path, *argv):
     import tkinter as tk
@@ -70,8 +58,8 @@ def _events(path):
 
 # ----------------------------------------------------------------------------- tests
 
-def test_autostart_sim_map_grows_then_escape_stops_and_ctrl_q_saves(xdisplay, tmp_path, short_task):
-    app = _app(tmp_path, "--task", short_task, "--input", "sim", "--autostart", "--audio", "none")
+def test_autostart_sim_map_grows_then_escape_stops_and_ctrl_q_saves(xdisplay, tmp_path, near_task):
+    app = _app(tmp_path, "--task", near_task, "--input", "sim", "--autostart", "--audio", "none")
     try:
         assert app.pump(10, until=lambda: app.state == "running"), app.last_error
         loop = app.loop
@@ -135,8 +123,8 @@ def test_autostart_sim_map_grows_then_escape_stops_and_ctrl_q_saves(xdisplay, tm
             app._destroy()
 
 
-def test_slider_start_button_pause_and_participant_escape(xdisplay, tmp_path, short_task):
-    app = _app(tmp_path, "--task", short_task, "--input", "slider", "--audio", "none",
+def test_slider_start_button_pause_and_participant_escape(xdisplay, tmp_path, near_task):
+    app = _app(tmp_path, "--task", near_task, "--input", "slider", "--audio", "none",
                "--participant", "P7")
     try:
         assert app.state == "idle"
@@ -188,8 +176,8 @@ def test_slider_start_button_pause_and_participant_escape(xdisplay, tmp_path, sh
             app._destroy()
 
 
-def test_ctrl_q_mid_trial_saves_the_running_trial(xdisplay, tmp_path, short_task):
-    app = _app(tmp_path, "--task", short_task, "--input", "sim", "--autostart", "--audio", "none")
+def test_ctrl_q_mid_trial_saves_the_running_trial(xdisplay, tmp_path, near_task):
+    app = _app(tmp_path, "--task", near_task, "--input", "sim", "--autostart", "--audio", "none")
     try:
         assert app.pump(10, until=lambda: app.state == "running"), app.last_error
         app.pump(1.0)
@@ -230,12 +218,12 @@ def _window(name, proc, timeout=20.0):
     return None
 
 
-def test_keyboard_real_x_keys_into_the_window(xdisplay, tmp_path, short_task):
+def test_keyboard_real_x_keys_into_the_window(xdisplay, tmp_path, near_task):
     """xdotool sends real X key events: hold 7 (70 %), then Escape, then Ctrl+Q."""
     if shutil.which("xdotool") is None:
         pytest.skip("xdotool is not installed")
     out = tmp_path / "runs"
-    proc = _gui_process(tmp_path, "--task", short_task, "--input", "keyboard", "--autostart",
+    proc = _gui_process(tmp_path, "--task", near_task, "--input", "keyboard", "--autostart",
                         "--audio", "none", "--out", str(out))
     try:
         wid = _window("bullet_therapy - operator", proc)
@@ -334,7 +322,7 @@ def test_map_image_is_the_map_view():
     assert tuple(rgb[0, 0]) == tuple(LUT[0])
 
 
-def test_the_gui_offers_to_recover_trials_cut_short(xdisplay, tmp_path, short_task, monkeypatch):
+def test_the_gui_offers_to_recover_trials_cut_short(xdisplay, tmp_path, near_task, monkeypatch):
     """A journal left by a killed trial: the GUI asks on start and assembles it."""
     from tkinter import messagebox
 
@@ -342,7 +330,7 @@ def test_the_gui_offers_to_recover_trials_cut_short(xdisplay, tmp_path, short_ta
     from bullet_therapy.trial import Trial, TrialSpec
 
     out = tmp_path / "runs"
-    trial = Trial.open(TrialSpec(task=short_task, out=str(out), audio="none"))
+    trial = Trial.open(TrialSpec(task=near_task, out=str(out), audio="none"))
     trial.begin()
     trial.loop.advance(250)
     trial.loop.recorder.flush(trial.loop)   # what a killed process leaves: a journal, no file
@@ -351,7 +339,7 @@ def test_the_gui_offers_to_recover_trials_cut_short(xdisplay, tmp_path, short_ta
     assert journal.exists()
     asked = []
     monkeypatch.setattr(messagebox, "askyesno", lambda *a, **k: asked.append(a) or True)
-    app = _app(tmp_path, "--task", short_task, "--input", "sim", "--audio", "none")
+    app = _app(tmp_path, "--task", near_task, "--input", "sim", "--audio", "none")
     try:
         app.pump(1.0, until=lambda: not journal.exists())
     finally:
@@ -361,7 +349,7 @@ def test_the_gui_offers_to_recover_trials_cut_short(xdisplay, tmp_path, short_ta
     assert s.metadata["recovered"] is True and s.n_samples == 251
 
 
-def test_replay_grows_the_map_back_to_the_files_map(xdisplay, tmp_path, short_task):
+def test_replay_grows_the_map_back_to_the_files_map(xdisplay, tmp_path, near_task):
     """`replay` plays a trial back: mid-way the map is part-drawn, at the end it is the file's."""
     import numpy as np
 
@@ -371,7 +359,7 @@ def test_replay_grows_the_map_back_to_the_files_map(xdisplay, tmp_path, short_ta
     from bullet_therapy.trial import TrialSpec
 
     out = tmp_path / "runs"
-    assert run_trial(TrialSpec(task=short_task, out=str(out), audio="none")) == 0
+    assert run_trial(TrialSpec(task=near_task, out=str(out), audio="none")) == 0
     path = out / "sub-01_task-near_run-1.npz"
     s = read_session(path)
     w = ReplayWindow(path, speed=10.0)
@@ -389,10 +377,10 @@ def test_replay_grows_the_map_back_to_the_files_map(xdisplay, tmp_path, short_ta
     w.quit()
 
 
-def test_the_3d_view_drawn_by_egl_says_so_in_the_timing_panel(xdisplay, tmp_path, short_task):
+def test_the_3d_view_drawn_by_egl_says_so_in_the_timing_panel(xdisplay, tmp_path, near_task):
     """``gui --renderer egl``: the operator's 3-D view is PyBullet's OpenGL renderer in an EGL
     context (no PyBullet window), the robot is drawn in it, and the timing panel names it."""
-    app = _app(tmp_path, "--task", short_task, "--input", "sim", "--autostart", "--audio", "none",
+    app = _app(tmp_path, "--task", near_task, "--input", "sim", "--autostart", "--audio", "none",
                "--renderer", "egl")
     try:
         assert app.pump(10, until=lambda: app.state == "running"), app.last_error
@@ -412,7 +400,7 @@ def test_the_3d_view_drawn_by_egl_says_so_in_the_timing_panel(xdisplay, tmp_path
             app._destroy()
 
 
-def test_a_simulated_patient_in_the_gui_with_the_shoulder_calibrated_first(xdisplay, tmp_path, short_task):
+def test_a_simulated_patient_in_the_gui_with_the_shoulder_calibrated_first(xdisplay, tmp_path, near_task):
     """``gui --patient FILE --calibrate-shoulder``: the set-up's check button is on, the robot
     fits the GH centre before the trial (the person's is 15 mm superior), the patient presses
     what they feel, and Ctrl+Q saves it all."""
@@ -420,7 +408,7 @@ def test_a_simulated_patient_in_the_gui_with_the_shoulder_calibrated_first(xdisp
     pfile.write_text(json.dumps({"name": "pg", "discomfort_clouds": [
         {"center_deg": [0, 48, 90], "intensity": 0.9, "sigma_deg": [15, 8, 8]}],
         "response": {"delay_s": 0.5, "gain": 0.8}}))
-    app = _app(tmp_path, "--task", short_task, "--patient", str(pfile), "--gh-offset-mm", "0,15,0",
+    app = _app(tmp_path, "--task", near_task, "--patient", str(pfile), "--gh-offset-mm", "0,15,0",
                "--calibrate-shoulder", "--autostart")
     try:
         assert app.var_calibrate.get()

@@ -6,7 +6,6 @@ log a few rows tall, and a faint map drawn with contrast on a colour scale that 
 
 from __future__ import annotations
 
-import json
 import tkinter as tk
 import tkinter.font as tkfont
 from tkinter import ttk
@@ -15,22 +14,18 @@ import pytest
 
 from gui_helpers import shot
 
-pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
+pytestmark = [pytest.mark.sim, pytest.mark.gui, pytest.mark.filterwarnings("ignore::DeprecationWarning")]
 
 TEXT_WIDGETS = (tk.Label, tk.Button, tk.Checkbutton, tk.Radiobutton,
                 ttk.Label, ttk.Button, ttk.Checkbutton, ttk.Radiobutton)
 
 
 @pytest.fixture
-def short_task(tmp_path):
-    """A 9 s task through a cloud near its start (the simulated participant presses early)."""
-    path = tmp_path / "near.json"
-    path.write_text(json.dumps({
-        "name": "near", "description": "test task: PE 40 -> 70 at SE 90 through a cloud. A second "
-                                       "sentence that the set-up column leaves out.",
-        "start_deg": [0, 40, 90], "waypoints_deg": [[0, 40, 90], [0, 70, 90]],
-        "speed_deg_s": 4.0, "clouds": [{"center_deg": [0, 48, 90], "intensity": 0.9}]}))
-    return str(path)
+def short_task(make_task):
+    """The GUI tests' task near a cloud, with a description of two sentences (the set-up
+    column shows the first only)."""
+    return make_task("near", 70, "test task: PE 40 -> 70 at SE 90 through a cloud. A second "
+                                 "sentence that the set-up column leaves out.")
 
 
 def _walk(w):

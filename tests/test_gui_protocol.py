@@ -17,7 +17,7 @@ from gui_helpers import press_button, shot
 
 ROOT = Path(__file__).resolve().parents[1]
 
-pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
+pytestmark = [pytest.mark.sim, pytest.mark.gui, pytest.mark.filterwarnings("ignore::DeprecationWarning")]
 
 
 # ----------------------------------------------------------------------------- fixtures

@@ -6,6 +6,8 @@ import pytest
 from bullet_therapy import iiwa
 from bullet_therapy.world import assets_dir, p
 
+pytestmark = [pytest.mark.sim]
+
 URDF = assets_dir() / "urdf" / "iiwa7.urdf"
 
 

@@ -14,6 +14,8 @@ from bullet_therapy.ik_cache import DISK
 from bullet_therapy.reachability import Placement, check_path
 from bullet_therapy.shoulder import BraceTie
 
+pytestmark = [pytest.mark.sim]
+
 PATH = np.array([[0.0, 40.0, 90.0], [0.0, 43.0, 90.0]])
 BASE = {"path_deg": PATH, "side": "left", "placement": Placement.default("left"), "tie": BraceTie(),
         "upper_arm_m": 0.34, "margin_deg": 5.0, "q_start": None, "max_step_deg": 1.0, "candidates": 8}

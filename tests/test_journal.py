@@ -14,6 +14,8 @@ from bullet_therapy.journal import JournalError, read_journal, recover
 from bullet_therapy.session_file import read_session
 from bullet_therapy.tasks import load_task
 
+pytestmark = [pytest.mark.sim, pytest.mark.cli]
+
 ROOT = Path(__file__).resolve().parent.parent
 
 

@@ -10,6 +10,8 @@ from bullet_therapy.json_input import MAX_INT_DIGITS, MAX_MAGNITUDE, NumberOutOf
 
 from cli_helpers import ROOT, cli, one_line_exit_2
 
+pytestmark = [pytest.mark.cli]
+
 
 def test_the_bounds_at_their_edges():
     assert MAX_INT_DIGITS == 15 and MAX_MAGNITUDE == 1e15

@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+from fake_world import FakeWorld
 
 from bullet_therapy.beeps import schedule_onsets
 from bullet_therapy.inputs import SimInput
@@ -153,38 +154,10 @@ def test_cohort_participants_depend_only_on_seed_and_number():
     assert participant_seed(0, 3) == participant_seed(0, 3) != participant_seed(0, 4)
 
 
-class StubWorld:
-    """The world interface the session loop needs, following the reference exactly."""
-
-    def __init__(self):
-        self.alpha = np.array([0.0, 0.0, 90.0])
-
-    def check_path(self, path):
-        return None
-
-    def settle(self, alpha):
-        self.alpha = np.asarray(alpha, dtype=float)
-
-    def set_mode(self, mode):
-        pass
-
-    def steps(self, alpha_refs, rates):
-        self.alpha = np.asarray(alpha_refs[-1], dtype=float)
-
-    def estimate(self):
-        return self.alpha.copy()
-
-    def ground_truth(self):
-        return self.alpha.copy()
-
-    def safety_readings(self):
-        return 0.0, 0.0, True
-
-
 def test_respond_replays_what_the_session_loop_drove():
     task = load_task("A")
     model = Cohort(0).model(1)
-    loop = TrialLoop(task, StubWorld(), SimInput(model, seed=5), SessionConfig())
+    loop = TrialLoop(task, FakeWorld(), SimInput(model, seed=5), SessionConfig())
     loop.begin()
     loop.run()
     arrays, _ = loop.result()

@@ -16,6 +16,8 @@ from bullet_therapy.patient import (COHORT, Patient, PatientError, PatientRespon
 from bullet_therapy.session_file import read_session
 from bullet_therapy.tasks import Cloud
 
+pytestmark = [pytest.mark.sim, pytest.mark.cli]
+
 
 GOOD = {"name": "p01",
         "discomfort_clouds": [{"center_deg": [0, 50, 95], "intensity": 0.8, "sigma_deg": [15, 10, 10]}],

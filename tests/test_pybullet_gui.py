@@ -16,6 +16,8 @@ import pytest
 from bullet_therapy.session_file import read_session
 from bullet_therapy.xserver import start_xvfb, stop
 
+pytestmark = [pytest.mark.sim, pytest.mark.cli, pytest.mark.gui]
+
 ROOT = Path(__file__).resolve().parents[1]
 SHOTS = ROOT / "screenshots"
 

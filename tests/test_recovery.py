@@ -208,6 +208,7 @@ def tiny(tmp_path_factory):
     return spec, out, root / "report", report
 
 
+@pytest.mark.sim
 def test_the_study_draws_writes_and_lists_the_patient(tiny, capsys):
     spec, out, _, _ = tiny
     names = sorted(p.relative_to(out).as_posix() for p in out.rglob("*") if p.is_file())
@@ -247,6 +248,7 @@ def _shifted(t, x, d):
     return y
 
 
+@pytest.mark.sim
 def test_patients_are_reported_apart_and_every_step_re_evaluates(tiny):
     _, out, rep, report = tiny
     # Table I: the participant's trial only

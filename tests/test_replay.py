@@ -9,6 +9,8 @@ from bullet_therapy.trial import TrialSpec
 from bullet_therapy.replay import Replay
 from bullet_therapy.session_file import SessionFileError, read_session, write_session
 
+pytestmark = [pytest.mark.sim]
+
 
 @pytest.fixture(scope="module")
 def trial(tmp_path_factory):

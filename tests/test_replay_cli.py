@@ -4,9 +4,12 @@ line (exit 2, no Tk traceback), and its help says how it ends."""
 import os
 
 import numpy as np
+import pytest
 
 from bullet_therapy.session_file import empty_arrays, example_metadata, write_session
 from cli_helpers import cli, one_line_exit_2
+
+pytestmark = [pytest.mark.sim, pytest.mark.cli]
 
 
 def _session(path):

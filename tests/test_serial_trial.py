@@ -8,10 +8,13 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from bullet_therapy.discomfort_map import DiscomfortMap
 from bullet_therapy.session_file import read_session
 from fake_board import FakeBoard
+
+pytestmark = [pytest.mark.sim, pytest.mark.cli]
 
 ROOT = Path(__file__).resolve().parent.parent
 

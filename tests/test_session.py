@@ -16,6 +16,8 @@ from bullet_therapy.session_file import read_session
 from bullet_therapy.tasks import Task, load_task
 from bullet_therapy.world import TherapyWorld
 
+pytestmark = [pytest.mark.sim]
+
 ROOT = Path(__file__).resolve().parent.parent
 
 

@@ -11,7 +11,7 @@ from gui_helpers import shot
 
 from bullet_therapy.strain_map import THEIR_SHAPE
 
-pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
+pytestmark = [pytest.mark.sim, pytest.mark.gui, pytest.mark.filterwarnings("ignore::DeprecationWarning")]
 
 
 def _spike(tmp_path):

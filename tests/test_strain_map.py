@@ -147,6 +147,7 @@ def trial_file(tmp_path_factory):
     return d / "runs" / "sub-01_task-tiny_run-1.npz"
 
 
+@pytest.mark.sim
 @pytest.mark.parametrize("command", ["gui", "trial", "replay", "analyze"])
 def test_a_bad_strain_file_is_one_line_and_exit_2_before_anything_runs(tmp_path, capsys, monkeypatch,
                                                                        trial_file, command):
@@ -165,6 +166,7 @@ def test_a_bad_strain_file_is_one_line_and_exit_2_before_anything_runs(tmp_path,
     assert not (tmp_path / "runs").exists() and not (tmp_path / "report").exists()
 
 
+@pytest.mark.sim
 def test_export_strain_layout_and_analyze_strain_figure(tmp_path, trial_file, capsys):
     from bullet_therapy.cli import main
     from bullet_therapy.session_file import read_session

@@ -19,6 +19,8 @@ from bullet_therapy.session_file import read_session
 from bullet_therapy.study import MANIFEST_NAME, StudySpec, plan_study, read_manifest, run_study, trial_seed
 from bullet_therapy.tasks import load_task
 
+pytestmark = [pytest.mark.sim, pytest.mark.cli]
+
 ROOT = Path(__file__).resolve().parent.parent
 
 def bullet_therapy(*args, timeout=300):

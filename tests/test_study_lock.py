@@ -19,6 +19,8 @@ from bullet_therapy.session_file import read_session
 from bullet_therapy.study import read_manifest
 from bullet_therapy.trial_end import ended_by
 
+pytestmark = [pytest.mark.sim, pytest.mark.cli]
+
 @pytest.fixture
 def tiny(tmp_path):
     task = tmp_path / "tiny.json"

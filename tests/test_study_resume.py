@@ -18,6 +18,8 @@ from bullet_therapy.study import read_manifest
 from bullet_therapy.study_manifest import LOG_NAME, MANIFEST_NAME, OLD_SCHEMA, read_study
 from bullet_therapy.trial_end import ended_by
 
+pytestmark = [pytest.mark.sim, pytest.mark.cli]
+
 PLANNED = ["sub-01/sub-01_task-fam_run-1.npz", "sub-01/sub-01_task-tiny_run-1.npz"]
 
 

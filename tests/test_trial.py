@@ -2,45 +2,25 @@
 sink, a finished trial is never lost (run clashes, signals, a full disk, a bad --out), and
 recover assembles what it can. Real trials, a real tmpfs for the full disk, real signals."""
 
-import json
 import os
 import signal
 import subprocess
 import sys
 import time
-import wave
 from pathlib import Path
 
 import numpy as np
 import pytest
-from scipy.ndimage import maximum_filter1d
+
+from conftest import wav_onsets
 
 from bullet_therapy.errors import NotSaved, UsageError
 from bullet_therapy.session_file import read_session
 from bullet_therapy.trial import Trial, TrialSpec
 
+pytestmark = [pytest.mark.sim, pytest.mark.cli]
+
 ROOT = Path(__file__).resolve().parents[1]
-
-
-@pytest.fixture
-def short_task(tmp_path):
-    """A 5 s task through a cloud: beeps speed up, the participant presses."""
-    path = tmp_path / "short.json"
-    path.write_text(json.dumps({
-        "name": "short", "start_deg": [0, 40, 90], "waypoints_deg": [[0, 40, 90], [0, 56, 90]],
-        "speed_deg_s": 4.0, "clouds": [{"center_deg": [0, 48, 90], "intensity": 0.9}]}))
-    return str(path)
-
-
-def wav_onsets(path):
-    """Beep onsets (s) recovered from a WAV's samples: where the envelope rises."""
-    with wave.open(str(path), "rb") as w:
-        rate = w.getframerate()
-        x = np.frombuffer(w.readframes(w.getnframes()), dtype="<i2").astype(float)
-    env = maximum_filter1d(np.abs(x), size=int(rate / 1000) | 1)
-    on = np.flatnonzero(env > 0.05 * env.max())
-    starts = np.r_[on[0], on[np.flatnonzero(np.diff(on) > int(0.005 * rate)) + 1]]
-    return starts / rate
 
 
 def assert_wav_matches(npz):

@@ -14,12 +14,9 @@ from bullet_therapy.session_file import read_session, write_session
 from bullet_therapy.tasks import load_task
 from bullet_therapy.trial import Trial, TrialSpec
 from bullet_therapy.world import TherapyWorld
-import test_controller
 from test_controller import Clock, run_for
 
-#: The controller tests' fixture, here too: a 4 s path through a cloud the participant presses for.
-short_path = test_controller.short_task
-
+pytestmark = [pytest.mark.sim]
 
 @pytest.fixture(scope="module")
 def world():
@@ -34,8 +31,8 @@ def _loop(task, world, **config):
     return loop
 
 
-def test_each_way_the_loop_ends_is_recorded_once(short_path, world):
-    task = load_task(short_path)
+def test_each_way_the_loop_ends_is_recorded_once(short_task, world):
+    task = load_task(short_task)
     loop = _loop(task, world)
     assert "ended_by" not in loop.metadata() and "completed" not in loop.metadata()   # still running
     loop.run()
@@ -61,10 +58,10 @@ def test_each_way_the_loop_ends_is_recorded_once(short_path, world):
         assert trial_end.needs_rerun(meta) == (want in ("signal", "fault"))
 
 
-def test_a_hold_that_outlasts_its_timeout_is_hold_limit(short_path, world):
+def test_a_hold_that_outlasts_its_timeout_is_hold_limit(short_task, world):
     # The participant presses about 0.6 at the cloud: a stop level of 0.15 holds the robot,
     # which backs off, holds still, and the timeout ends the trial there.
-    loop = _loop(load_task(short_path), world, discomfort_stop=0.15, hold_timeout_s=0.5)
+    loop = _loop(load_task(short_task), world, discomfort_stop=0.15, hold_timeout_s=0.5)
     loop.run()
     meta = loop.metadata()
     assert loop.ended == "hold_timeout" and loop.task_clock < loop.duration_s - 0.5
@@ -72,8 +69,8 @@ def test_a_hold_that_outlasts_its_timeout_is_hold_limit(short_path, world):
     assert not trial_end.needs_rerun(meta)               # a result about the person: kept
 
 
-def test_the_journal_header_says_nothing_of_the_ending_and_recover_writes_a_fault(tmp_path, short_path):
-    trial = Trial.open(TrialSpec(task=short_path, audio="none", out=str(tmp_path)))
+def test_the_journal_header_says_nothing_of_the_ending_and_recover_writes_a_fault(tmp_path, short_task):
+    trial = Trial.open(TrialSpec(task=short_task, audio="none", out=str(tmp_path)))
     try:
         trial.begin()
         trial.loop.advance(150)
@@ -87,7 +84,7 @@ def test_the_journal_header_says_nothing_of_the_ending_and_recover_writes_a_faul
     assert s.metadata["recovered"] is True
     assert (s.metadata["ended_by"], s.metadata["completed"]) == ("fault", False)
     assert trial_end.ended_by(s.metadata) == "fault" and trial_end.needs_rerun(s.metadata)
-    task = load_task(short_path)
+    task = load_task(short_task)
     assert trial_end.completed(s.metadata, s.alpha_ref_deg, task.waypoints_deg[-1]) is False
     # a recovered file of the version before (no keys): even a crash after the reference reached
     # the end is no complete trial: it is run again
@@ -98,10 +95,10 @@ def test_the_journal_header_says_nothing_of_the_ending_and_recover_writes_a_faul
 
 @pytest.mark.parametrize("how, want", [("operator", "operator_end"), ("SIGTERM", "signal"),
                                        ("fault", "fault"), ("stop", "stop"), ("path", "path_end")])
-def test_the_guis_trials_record_how_they_ended(tmp_path, short_path, how, want):
+def test_the_guis_trials_record_how_they_ended(tmp_path, short_task, how, want):
     clock = Clock()
     ctl = TrialController(clock=clock)
-    ctl.open(TrialSpec(task=short_path, audio="none", out=str(tmp_path)))
+    ctl.open(TrialSpec(task=short_task, audio="none", out=str(tmp_path)))
     try:
         ctl.go()
         assert run_for(ctl, clock, 10.0 if how == "path" else 1.0) == (how == "path")

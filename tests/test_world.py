@@ -12,6 +12,8 @@ from bullet_therapy.shoulder import BraceTie
 from bullet_therapy.world import (DT, HumanArm, Placement, TherapyWorld, UnreachableError,
                                   assets_dir, human_urdf_text, p)
 
+pytestmark = [pytest.mark.sim]
+
 
 def trapezoid(waypoints, speed=5.0, accel=5.0):
     """Piecewise-linear path with a trapezoidal speed profile per segment (stops at every
@@ -217,3 +219,23 @@ def test_fast_law_is_eqs_5_to_7(world):
     tau_world = world._Gt @ np.concatenate([q, qd, [0.0]]) + world._ct
     assert np.allclose(tau_world, tau, atol=1e-5)
     assert np.allclose(D, np.diag([40.0] * 3 + [2 * np.sqrt(20.0)] * 3))
+
+
+def test_the_world_is_what_the_session_loop_calls(world):
+    """TherapyWorld follows `world_interface.World`: every call the loop makes exists and takes
+    the loop's arguments (positionally, as the loop passes them)."""
+    import inspect
+
+    from bullet_therapy.world_interface import World
+
+    assert isinstance(world, World)
+    for name, proto in inspect.getmembers(World, inspect.isfunction):
+        if name.startswith("_"):
+            continue
+        wanted = [p for p in inspect.signature(proto).parameters.values() if p.name != "self"]
+        have = inspect.signature(getattr(world, name))
+        have.bind(*[None] * len(wanted))              # raises TypeError if it takes fewer
+        required = [p for p in wanted if p.default is inspect.Parameter.empty]
+        have.bind(*[None] * len(required))            # and asks for no more than the loop gives
+    for attr in ("gh_center_m", "gh_calibration", "gh_offset_mm"):   # what the metadata reads
+        getattr(world, attr)
