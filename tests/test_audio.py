@@ -548,10 +548,14 @@ def test_auto_takes_sounddevice_first_then_simpleaudio(monkeypatch):
 
 
 def test_auto_on_this_machine(capfd):
-    """Whatever is installed here: a sink, at most one line, and no C library noise."""
+    """Whatever is installed here: a backend that opened and nothing to say, or no sound and
+    one line that says so; and no C library noise."""
     sink, msg = open_audio("auto")
     sink.close()
-    assert msg is None or "\n" not in msg
+    if msg is None:
+        assert isinstance(sink, (SounddeviceSink, SimpleaudioSink)), sink
+    else:
+        assert isinstance(sink, NullSink) and msg.startswith("audio: no sound") and "\n" not in msg, msg
     assert capfd.readouterr().err == ""      # ALSA's "cannot find card" lines are hidden
 
 

@@ -187,7 +187,9 @@ def test_ctrl_q_mid_trial_saves_the_running_trial(xdisplay, tmp_path, near_task)
         files = sorted((tmp_path / "runs").glob("*.npz"))
         assert len(files) == 1
         s, kinds = _events(files[0])
-        assert "protective_stop" not in kinds and "trial_ended" in kinds or loop.ended
+        # ended by the operator's quit, not stopped, and not the path running out
+        assert "protective_stop" not in kinds and kinds.count("trial_ended") == 1, kinds
+        assert loop.ended == "trial_ended" and s.metadata["ended_by"] == "operator_end"
         assert s.n_samples == loop.k
     finally:
         if not app.closed:

@@ -55,7 +55,7 @@ def test_unplug_and_replug_during_a_trial(tmp_path, monkeypatch):
     assert np.all(np.isnan(i[faulted])) and faulted.sum() > 50
     ok = np.isfinite(i)
     np.testing.assert_allclose(i[ok][10:], 700 / 1023, atol=1e-9)
-    assert s.metadata["input"] == f"serial:{board.path}" or s.metadata["input"].startswith("serial:")
+    assert s.metadata["input"] == f"serial:{board.path}"
     # The robot held while the input was stale (after 200 ms of fault) and then finished its
     # path (20 deg at 3 deg/s plus the 1 s of ramps = 7.67 s of task time).
     ref_pe = s.alpha_ref_deg[:, 1]

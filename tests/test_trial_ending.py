@@ -113,7 +113,7 @@ def test_the_guis_trials_record_how_they_ended(tmp_path, short_task, how, want):
     assert s.metadata["ended_by"] == want
     assert s.metadata["completed"] is (want == "path_end")
     if want == "path_end":
-        np.testing.assert_allclose(s.alpha_ref_deg[-1], [0, 52, 90], atol=1e-6)
+        np.testing.assert_allclose(s.alpha_ref_deg[-1], [0, 56, 90], atol=1e-6)   # the last waypoint
 
 
 def test_the_reader_checks_the_ending_keys(tmp_path):
