@@ -7,10 +7,23 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def cli(*argv, env=None, timeout=120):
-    """``bullet-therapy ARGV`` from this checkout, as a user runs it (a subprocess)."""
-    return subprocess.run([sys.executable, str(ROOT / "run_app.py"), *argv], capture_output=True,
-                          text=True, timeout=timeout, env=env)
+def command(*argv):
+    """The argument vector of ``bullet-therapy ARGV`` from this checkout."""
+    return [sys.executable, str(ROOT / "run_app.py"), *argv]
+
+
+def cli(*argv, env=None, timeout=120, cwd=None, input=None):
+    """``bullet-therapy ARGV`` from this checkout, as a user runs it (a subprocess), to its end:
+    the `subprocess.CompletedProcess`, stdout and stderr as text."""
+    return subprocess.run(command(*argv), capture_output=True, text=True, timeout=timeout, env=env, cwd=cwd,
+                          input=input)
+
+
+def spawn(*argv, env=None, cwd=None, text=True, **popen):
+    """``bullet-therapy ARGV`` started, not waited for (a test that signals it, or watches it
+    run): the `subprocess.Popen`, stdout and stderr piped; ``popen``: more of its options."""
+    return subprocess.Popen(command(*argv), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=text, env=env,
+                            cwd=cwd, **popen)
 
 
 def one_line_exit_2(r, *words):

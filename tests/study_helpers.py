@@ -2,20 +2,14 @@
 
 import json
 import os
-import subprocess
-import sys
 import time
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parents[1]
+from cli_helpers import ROOT, cli, spawn
+
 #: A 2 s task through a cloud: a study trial of it takes about a second.
 TINY = {"name": "tiny", "start_deg": [0, 40, 90], "speed_deg_s": 6.0,
         "waypoints_deg": [[0, 40, 90], [0, 52, 90]],
         "clouds": [{"center_deg": [0, 46, 90], "intensity": 0.8}]}
-
-
-def _cmd(*args):
-    return [sys.executable, str(ROOT / "run_app.py"), *args]
 
 
 def _env():
@@ -24,14 +18,13 @@ def _env():
 
 def run(*args, timeout=120):
     """``bullet-therapy ARGS`` to its end, as a user runs it (no display)."""
-    return subprocess.run(_cmd(*args), cwd=ROOT, capture_output=True, text=True, timeout=timeout, env=_env())
+    return cli(*args, cwd=ROOT, timeout=timeout, env=_env())
 
 
 def start(*args, group=False):
     """``bullet-therapy ARGS`` started, not waited for; ``group``: in a process group of its own
     (as a terminal's foreground job, which Ctrl+C signals as a whole)."""
-    return subprocess.Popen(_cmd(*args), cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, env=_env(), start_new_session=group)
+    return spawn(*args, cwd=ROOT, env=_env(), start_new_session=group)
 
 
 def wait_for(what, timeout=60.0, proc=None):

@@ -6,10 +6,7 @@ a study planned it or not, and a file a reader cannot use is skipped in one line
 import csv
 import json
 import signal
-import subprocess
-import sys
 import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -20,9 +17,10 @@ from bullet_therapy.session_file import (ARRAYS_ADDED_IN_2, METADATA_ADDED_IN_2,
                                          write_session)
 from bullet_therapy.trial import TrialSpec
 
+from cli_helpers import spawn
+
 pytestmark = [pytest.mark.sim, pytest.mark.cli]
 
-ROOT = Path(__file__).resolve().parents[1]
 SHORT = {"name": "short", "start_deg": [0, 40, 90], "waypoints_deg": [[0, 40, 90], [0, 56, 90]],
          "speed_deg_s": 4.0, "clouds": [{"center_deg": [0, 48, 90], "intensity": 0.9}]}
 
@@ -61,9 +59,8 @@ def study(tmp_path_factory):
     sub = root / "sub-01"
     for run in (1, 2, 3):
         assert run_trial(TrialSpec(task=str(task), run=run, seed=run, audio="none", out=str(sub))) == 0
-    proc = subprocess.Popen([sys.executable, str(ROOT / "run_app.py"), "trial", "--headless", "--task", str(task),
-                             "--run", "4", "--seed", "4", "--realtime", "--audio", "none", "--out", str(sub)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = spawn("trial", "--headless", "--task", str(task), "--run", "4", "--seed", "4", "--realtime", "--audio",
+                 "none", "--out", str(sub))
     journal = sub / "sub-01_task-short_run-4.journal"
     end = time.time() + 60
     while not journal.exists() and time.time() < end:

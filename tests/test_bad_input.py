@@ -3,7 +3,6 @@ no traceback, no hang, no memory blow-up (issue 12's doors, each a real subproce
 
 import json
 import os
-import subprocess
 import sys
 import time
 import zipfile
@@ -14,7 +13,7 @@ import pytest
 
 from bullet_therapy.session_file import SessionFileError, example_metadata, read_session, write_session
 
-from cli_helpers import ROOT, cli, one_line_exit_2
+from cli_helpers import cli, one_line_exit_2, spawn
 
 pytestmark = [pytest.mark.cli]
 
@@ -170,10 +169,9 @@ def test_a_board_silent_from_the_start_of_the_trial_stops_it(tmp_path, monkeypat
     task.write_text(good(clouds=[{"center_deg": [0, 5, 90], "intensity": 0.5}]))
     board = FakeBoard(tmp_path, value=300)
     try:
-        proc = subprocess.Popen([sys.executable, str(ROOT / "run_app.py"), "trial", "--headless", "--task",
-                                 str(task), "--input", f"serial:{board.path}", "--audio", "none",
-                                 "--out", str(tmp_path / "runs")], stdout=subprocess.PIPE,
-                                stderr=subprocess.PIPE, text=True, env={**os.environ,
+        proc = spawn("trial", "--headless", "--task", str(task), "--input", f"serial:{board.path}", "--audio", "none",
+                     "--out", str(tmp_path / "runs"),
+                     env={**os.environ,
                                 "BULLET_THERAPY_CONFIG": str(tmp_path / "config")})
         journal = tmp_path / "runs" / "sub-01_task-t_run-1.journal"
         end = time.monotonic() + 60

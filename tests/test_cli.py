@@ -2,11 +2,11 @@
 
 import json
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+
+from cli_helpers import cli
 
 pytestmark = [pytest.mark.cli]
 
@@ -17,8 +17,7 @@ def run(*args, cwd=None, env=None, timeout=120):
     e = dict(os.environ)
     e.pop("DISPLAY", None)
     e.update(env or {})
-    return subprocess.run([sys.executable, str(ROOT / "run_app.py"), *args], cwd=cwd or ROOT,
-                          capture_output=True, text=True, timeout=timeout, env=e)
+    return cli(*args, cwd=cwd or ROOT, timeout=timeout, env=e)
 
 
 def test_help_explains_each_subcommand_and_option():

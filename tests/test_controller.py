@@ -3,8 +3,6 @@ trial through the real lifecycle, paced by a fake wall clock that the test moves
 
 import os
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -14,6 +12,8 @@ from bullet_therapy.errors import NotSaved
 from bullet_therapy.gui.controller import TrialController
 from bullet_therapy.session_file import read_session
 from bullet_therapy.trial import TrialSpec
+
+from cli_helpers import spawn
 
 pytestmark = [pytest.mark.sim]
 
@@ -117,12 +117,11 @@ def test_a_failed_save_keeps_the_data_for_another_try(tmp_path, short_task):
     ctl.close()
 
 
+@pytest.mark.cli
 def test_the_gui_saves_on_sigterm(xdisplay, tmp_path, short_task):
     out = tmp_path / "runs"
-    proc = subprocess.Popen([sys.executable, str(ROOT / "run_app.py"), "gui", "--task", short_task,
-                             "--input", "sim", "--audio", "none", "--autostart", "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    proc = spawn("gui", "--task", short_task, "--input", "sim", "--audio", "none", "--autostart", "--out", str(out),
+                 env=dict(os.environ, PYTHONPATH=str(ROOT)))
     journal = out / "sub-01_task-short_run-1.journal"
     end = time.time() + 60
     while not journal.exists() and time.time() < end and proc.poll() is None:

@@ -13,12 +13,12 @@ import json
 import os
 import shutil
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_helpers import spawn
 from gui_helpers import press_button, shot
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -196,14 +196,8 @@ def test_ctrl_q_mid_trial_saves_the_running_trial(xdisplay, tmp_path, near_task)
             app._destroy()
 
 
-def _gui_process(tmp_path, *argv, cli=False):
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    if cli:
-        cmd = [sys.executable, str(ROOT / "run_app.py"), "gui", *argv]
-    else:
-        cmd = [sys.executable, str(ROOT / "run_app.py"), "gui", *argv]
-    return subprocess.Popen(cmd, cwd=str(tmp_path), env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+def _gui_process(tmp_path, *argv):
+    return spawn("gui", *argv, cwd=str(tmp_path), env=dict(os.environ, PYTHONPATH=str(ROOT)))
 
 
 def _xdotool(*args, timeout=20):
@@ -220,6 +214,7 @@ def _window(name, proc, timeout=20.0):
     return None
 
 
+@pytest.mark.cli
 def test_keyboard_real_x_keys_into_the_window(xdisplay, tmp_path, near_task):
     """xdotool sends real X key events: hold 7 (70 %), then Escape, then Ctrl+Q."""
     if shutil.which("xdotool") is None:
@@ -264,6 +259,7 @@ def test_keyboard_real_x_keys_into_the_window(xdisplay, tmp_path, near_task):
             proc.wait(5)
 
 
+@pytest.mark.cli
 def test_cli_gui_autostart_starts_a_demo_trial(xdisplay, tmp_path):
     """`bullet-therapy gui --task A --input sim --autostart --out DIR` starts at once."""
     if shutil.which("xdotool") is None:
@@ -297,6 +293,7 @@ def test_cli_gui_autostart_starts_a_demo_trial(xdisplay, tmp_path):
 
 
 @pytest.mark.parametrize("what", ["task", "port"])
+@pytest.mark.cli
 def test_bad_input_with_autostart_exits_2_without_a_dialog(xdisplay, tmp_path, what):
     bad = tmp_path / "bad.json"
     bad.write_text('{"name": "x"}')

@@ -1,8 +1,6 @@
 """Crash-safe data: a real-time trial killed with SIGKILL is recovered from its journal."""
 
 import signal
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -14,15 +12,16 @@ from bullet_therapy.journal import JournalError, read_journal, recover
 from bullet_therapy.session_file import read_session
 from bullet_therapy.tasks import load_task
 
+from cli_helpers import cli, spawn
+
 pytestmark = [pytest.mark.sim, pytest.mark.cli]
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def test_sigkill_loses_at_most_about_a_second_and_recovers(tmp_path):
-    proc = subprocess.Popen([sys.executable, str(ROOT / "run_app.py"), "trial", "--headless", "--task", "A",
-                             "--realtime", "--audio", "none", "--out", str(tmp_path)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT)
+    proc = spawn("trial", "--headless", "--task", "A", "--realtime", "--audio", "none", "--out", str(tmp_path),
+                 cwd=ROOT, text=False)
     journal = tmp_path / "sub-01_task-A_run-1.journal"
     deadline = time.monotonic() + 60
     while not journal.exists() and time.monotonic() < deadline:
@@ -53,9 +52,7 @@ def test_sigkill_loses_at_most_about_a_second_and_recovers(tmp_path):
 
 
 def test_normal_end_replaces_the_journal(tmp_path):
-    r = subprocess.run([sys.executable, str(ROOT / "run_app.py"), "trial", "--headless", "--task", "fam",
-                        "--audio", "none", "--out", str(tmp_path)], capture_output=True, text=True, cwd=ROOT,
-                       timeout=300)
+    r = cli("trial", "--headless", "--task", "fam", "--audio", "none", "--out", str(tmp_path), cwd=ROOT, timeout=300)
     assert r.returncode == 0, r.stderr
     assert [p.name for p in tmp_path.iterdir()] == ["sub-01_task-fam_run-1.npz"]
 
@@ -65,9 +62,7 @@ def test_recover_command_and_bad_journals(tmp_path):
     bad.write_bytes(b"not a journal")
     with pytest.raises(JournalError, match="not a bullet_therapy journal"):
         read_journal(bad)
-    r = subprocess.run([sys.executable, str(ROOT / "run_app.py"), "recover", str(bad)],
-                       capture_output=True, text=True, cwd=ROOT)
+    r = cli("recover", str(bad), cwd=ROOT)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "Traceback" not in r.stderr
-    r = subprocess.run([sys.executable, str(ROOT / "run_app.py"), "recover", str(tmp_path / "empty")],
-                       capture_output=True, text=True, cwd=ROOT)
+    r = cli("recover", str(tmp_path / "empty"), cwd=ROOT)
     assert r.returncode == 2

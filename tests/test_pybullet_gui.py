@@ -16,6 +16,8 @@ import pytest
 from bullet_therapy.session_file import read_session
 from bullet_therapy.xserver import start_xvfb, stop
 
+from cli_helpers import spawn
+
 pytestmark = [pytest.mark.sim, pytest.mark.cli, pytest.mark.gui]
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -52,8 +54,7 @@ def _run(argv, display, **kw):
     env.pop("DISPLAY", None)
     if display:
         env["DISPLAY"] = display
-    return subprocess.Popen([sys.executable, str(ROOT / "run_app.py"), *argv], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+    return spawn(*argv, env=env, **kw)
 
 
 def test_the_window_opens_draws_the_robot_and_the_trial_saves(gl_display, tmp_path, tiny_task):

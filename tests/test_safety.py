@@ -1,7 +1,5 @@
 """Safety: the hold and limit logic by hand-worked sequences, then in the real simulation."""
 
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +13,8 @@ from bullet_therapy.session import SessionConfig, TrialLoop
 from bullet_therapy.tasks import load_task
 from bullet_therapy.trial import TrialSpec
 from bullet_therapy.world import TherapyWorld
+
+from cli_helpers import cli
 
 pytestmark = [pytest.mark.sim]
 
@@ -304,9 +304,8 @@ def test_a_faulted_input_holds_the_robot_until_it_is_back():
 
 
 def test_headless_discomfort_hold_timeout_ends_saved_exit_0(tmp_path):
-    r = subprocess.run([sys.executable, str(ROOT / "run_app.py"), "trial", "--headless", "--task", "A",
-                        "--discomfort-stop", "0.15", "--hold-timeout", "2", "--audio", "none",
-                        "--out", str(tmp_path)], capture_output=True, text=True, timeout=300, cwd=ROOT)
+    r = cli("trial", "--headless", "--task", "A", "--discomfort-stop", "0.15", "--hold-timeout", "2", "--audio",
+            "none", "--out", str(tmp_path), timeout=300, cwd=ROOT)
     assert r.returncode == 0, r.stderr
     assert "hold_timeout" in r.stdout
     assert (tmp_path / "sub-01_task-A_run-1.npz").exists()

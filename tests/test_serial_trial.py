@@ -2,8 +2,6 @@
 plugged back in mid-trial: the trial goes on, the fault is logged, nothing stale is drawn."""
 
 import json
-import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -13,6 +11,8 @@ import pytest
 from bullet_therapy.discomfort_map import DiscomfortMap
 from bullet_therapy.session_file import read_session
 from fake_board import FakeBoard
+
+from cli_helpers import spawn
 
 pytestmark = [pytest.mark.sim, pytest.mark.cli]
 
@@ -26,10 +26,8 @@ def test_unplug_and_replug_during_a_trial(tmp_path, monkeypatch):
                                 "speed_deg_s": 3.0, "clouds": [{"center_deg": [0, 10, 90], "intensity": 0.8}]}))
     board = FakeBoard(tmp_path, value=700)      # a steady press of 700/1023
     try:
-        proc = subprocess.Popen([sys.executable, str(ROOT / "run_app.py"), "trial", "--headless",
-                                 "--task", str(task), "--input", f"serial:{board.path}", "--audio", "none",
-                                 "--out", str(tmp_path / "runs")], cwd=ROOT, stdout=subprocess.PIPE,
-                                stderr=subprocess.PIPE, text=True)
+        proc = spawn("trial", "--headless", "--task", str(task), "--input", f"serial:{board.path}", "--audio", "none",
+                     "--out", str(tmp_path / "runs"), cwd=ROOT)
         journal = tmp_path / "runs" / "sub-01_task-short_run-1.journal"
         deadline = time.monotonic() + 60
         while not journal.exists() and time.monotonic() < deadline:

@@ -1,8 +1,6 @@
 """Whole headless trials in the real PyBullet world, checked through their session files."""
 
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +13,8 @@ from bullet_therapy.session import SessionConfig, TrialLoop
 from bullet_therapy.session_file import read_session
 from bullet_therapy.tasks import Task, load_task
 from bullet_therapy.world import TherapyWorld
+
+from cli_helpers import cli
 
 pytestmark = [pytest.mark.sim]
 
@@ -38,10 +38,8 @@ def dense_rebuild(alpha, intensity, axes, widths=(60.0, 25.0, 25.0)):
 @pytest.fixture(scope="module")
 def trial_a(tmp_path_factory):
     out = tmp_path_factory.mktemp("runs")
-    r = subprocess.run([sys.executable, str(ROOT / "run_app.py"), "trial", "--headless", "--task", "A",
-                        "--input", "sim", "--seed", "0", "--out", str(out), "--audio", "wav"],
-                       capture_output=True, text=True, timeout=600, cwd=ROOT,
-                       env={k: v for k, v in os.environ.items() if k != "DISPLAY"})
+    r = cli("trial", "--headless", "--task", "A", "--input", "sim", "--seed", "0", "--out", str(out), "--audio", "wav",
+            timeout=600, cwd=ROOT, env={k: v for k, v in os.environ.items() if k != "DISPLAY"})
     return r, out
 
 
@@ -94,8 +92,7 @@ def test_second_run_never_overwrites(trial_a, tmp_path):
     short = tmp_path / "short.json"
     short.write_text('{"name": "A", "start_deg": [0,0,90], "waypoints_deg": [[0,5,90]], '
                      '"speed_deg_s": 5, "clouds": [{"center_deg": [0,3,90], "intensity": 0.5}]}')
-    r = subprocess.run([sys.executable, str(ROOT / "run_app.py"), "trial", "--headless", "--task", str(short),
-                        "--out", str(out), "--audio", "none"], capture_output=True, text=True, timeout=300, cwd=ROOT)
+    r = cli("trial", "--headless", "--task", str(short), "--out", str(out), "--audio", "none", timeout=300, cwd=ROOT)
     assert r.returncode == 0, r.stderr
     assert (out / "sub-01_task-A_run-2.npz").exists() and (out / "sub-01_task-A_run-1.npz").exists()
 

@@ -5,8 +5,6 @@ import json
 import re
 import os
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -19,6 +17,8 @@ from bullet_therapy.session_file import read_session
 from bullet_therapy.study import MANIFEST_NAME, StudySpec, plan_study, read_manifest, run_study, trial_seed
 from bullet_therapy.tasks import load_task
 
+from cli_helpers import cli
+
 pytestmark = [pytest.mark.sim, pytest.mark.cli]
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -26,8 +26,7 @@ ROOT = Path(__file__).resolve().parent.parent
 def bullet_therapy(*args, timeout=300):
     """The command line as a user runs it."""
     env = {k: v for k, v in os.environ.items() if k != "DISPLAY"}
-    return subprocess.run([sys.executable, str(ROOT / "run_app.py"), *args], cwd=ROOT,
-                          capture_output=True, text=True, timeout=timeout, env=env)
+    return cli(*args, cwd=ROOT, timeout=timeout, env=env)
 
 
 @pytest.fixture(scope="module")

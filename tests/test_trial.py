@@ -5,22 +5,20 @@ recover assembles what it can. Real trials, a real tmpfs for the full disk, real
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from conftest import wav_onsets
-
 from bullet_therapy.errors import NotSaved, UsageError
 from bullet_therapy.session_file import read_session
 from bullet_therapy.trial import Trial, TrialSpec
 
-pytestmark = [pytest.mark.sim, pytest.mark.cli]
+from cli_helpers import cli, spawn
+from conftest import wav_onsets
 
-ROOT = Path(__file__).resolve().parents[1]
+pytestmark = [pytest.mark.sim, pytest.mark.cli]
 
 
 def assert_wav_matches(npz):
@@ -36,18 +34,16 @@ def assert_wav_matches(npz):
 # --------------------------------------------------------------------------- the first beep
 
 def test_headless_wav_holds_every_beep_from_the_first(tmp_path, short_task):
-    r = subprocess.run([sys.executable, str(ROOT / "run_app.py"), "trial", "--headless", "--task", short_task,
-                        "--audio", "wav", "--out", str(tmp_path / "runs")],
-                       capture_output=True, text=True, timeout=300)
+    r = cli("trial", "--headless", "--task", short_task, "--audio", "wav", "--out", str(tmp_path / "runs"),
+            timeout=300)
     assert r.returncode == 0, r.stderr
     assert_wav_matches(tmp_path / "runs" / "sub-01_task-short_run-1.npz")
 
 
 def test_study_wav_holds_every_beep_from_the_first(tmp_path, short_task):
     out = tmp_path / "study"
-    r = subprocess.run([sys.executable, str(ROOT / "run_app.py"), "study", "--participants", "1",
-                        "--repetitions", "1", "--tasks", short_task, "--audio", "wav", "--out", str(out)],
-                       capture_output=True, text=True, timeout=600)
+    r = cli("study", "--participants", "1", "--repetitions", "1", "--tasks", short_task, "--audio", "wav", "--out",
+            str(out), timeout=600)
     assert r.returncode == 0, r.stderr
     assert_wav_matches(out / "sub-01" / "sub-01_task-short_run-1.npz")
     assert_wav_matches(out / "sub-01" / "sub-01_task-fam_run-1.npz")
@@ -76,9 +72,8 @@ def test_an_explicit_run_that_exists_is_refused_before_anything_runs(tmp_path, s
     out.mkdir()
     (out / "sub-01_task-short_run-1.npz").write_bytes(b"a trial")
     t0 = time.perf_counter()
-    r = subprocess.run([sys.executable, str(ROOT / "run_app.py"), "trial", "--headless", "--task", short_task,
-                        "--run", "1", "--audio", "none", "--out", str(out)],
-                       capture_output=True, text=True, timeout=300)
+    r = cli("trial", "--headless", "--task", short_task, "--run", "1", "--audio", "none", "--out", str(out),
+            timeout=300)
     assert r.returncode == 2 and r.stdout == ""
     assert len(r.stderr.strip().splitlines()) == 1 and "--run 1" in r.stderr and "exists" in r.stderr
     assert sorted(p.name for p in out.iterdir()) == ["sub-01_task-short_run-1.npz"]   # nothing run
@@ -113,9 +108,7 @@ def test_a_clash_at_save_time_takes_the_next_run_and_says_so(tmp_path, short_tas
 @pytest.mark.parametrize("sig, status", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
 def test_a_signal_ends_a_headless_trial_saved(tmp_path, short_task, sig, status):
     out = tmp_path / "runs"
-    proc = subprocess.Popen([sys.executable, str(ROOT / "run_app.py"), "trial", "--headless", "--task",
-                             short_task, "--realtime", "--audio", "none", "--out", str(out)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = spawn("trial", "--headless", "--task", short_task, "--realtime", "--audio", "none", "--out", str(out))
     journal = out / "sub-01_task-short_run-1.journal"
     end = time.time() + 60
     while not journal.exists() and time.time() < end:
@@ -201,9 +194,7 @@ def test_a_bad_out_is_refused_before_the_trial_runs(tmp_path, short_task):
     a_file = tmp_path / "notes.txt"
     a_file.write_text("x")
     for out in (a_file, a_file / "runs"):
-        r = subprocess.run([sys.executable, str(ROOT / "run_app.py"), "trial", "--headless", "--task",
-                            short_task, "--audio", "none", "--out", str(out)],
-                           capture_output=True, text=True, timeout=120)
+        r = cli("trial", "--headless", "--task", short_task, "--audio", "none", "--out", str(out), timeout=120)
         assert r.returncode == 2 and "Traceback" not in r.stderr
         assert len(r.stderr.strip().splitlines()) == 1 and r.stderr.startswith("--out:")
 
@@ -218,8 +209,7 @@ def test_recover_out_assembles_the_good_journals_and_names_the_bad(tmp_path, sho
         trial.loop.world.close()
     (runs / "sub-01_task-short_run-3.journal").write_bytes(b"BTJ1garbage")
     safe = tmp_path / "elsewhere"
-    r = subprocess.run([sys.executable, str(ROOT / "run_app.py"), "recover", str(runs), "--out", str(safe)],
-                       capture_output=True, text=True, timeout=120)
+    r = cli("recover", str(runs), "--out", str(safe), timeout=120)
     assert r.returncode == 2
     assert sorted(Path(p).name for p in r.stdout.split()) == ["sub-01_task-short_run-1.npz",
                                                                "sub-01_task-short_run-2.npz"]
