@@ -266,7 +266,7 @@ def test_cli_gui_autostart_starts_a_demo_trial(xdisplay, tmp_path):
         pytest.skip("xdotool is not installed")
     out = tmp_path / "runs"
     proc = _gui_process(tmp_path, "--task", "A", "--input", "sim", "--autostart", "--audio", "none",
-                        "--out", str(out), cli=True)
+                        "--out", str(out))
     try:
         wid = _window("bullet_therapy - operator", proc, timeout=15)
         if wid is None:
