@@ -15,8 +15,6 @@ from bullet_therapy.session_file import empty_arrays, example_metadata, read_ses
 from cli_helpers import ROOT, cli
 from cli_helpers import one_line_exit_2 as _one_line_exit_2
 
-pytestmark = [pytest.mark.cli]
-
 AXES = (np.arange(-8, 9, 4.0), np.arange(20, 61, 4.0), np.arange(80, 101, 4.0))
 
 
@@ -92,6 +90,7 @@ def test_noise_from_three_repeats_is_the_std_worked_by_hand():
     assert level3 == DEFAULT_NOISE and "default" in reason3
 
 
+@pytest.mark.slow
 def test_a_folder_is_ordered_by_start_time_and_the_gui_finds_the_last_two(tmp_path):
     runs = tmp_path / "runs"
     runs.mkdir()
@@ -134,6 +133,8 @@ def two_trials(tmp_path_factory):
     return sorted((d / "runs").glob("*.npz"))
 
 
+@pytest.mark.sim
+@pytest.mark.cli
 def test_compare_two_real_trials_is_one_line_and_exit_0(two_trials, tmp_path):
     a, b = two_trials
     r = cli("compare", str(a), str(b), "--out", str(tmp_path / "c"))
@@ -150,6 +151,8 @@ def test_compare_two_real_trials_is_one_line_and_exit_0(two_trials, tmp_path):
     assert sorted(p.name for p in b.parent.glob("*.npz")) == [a.name, b.name]
 
 
+@pytest.mark.sim
+@pytest.mark.cli
 def test_bad_inputs_are_one_line_exit_2(two_trials, tmp_path):
     a, b = two_trials
     other_grid = session(tmp_path / "sub-01_task-short_run-9.npz", cloud((0, 30, 90)), task="short")
@@ -168,6 +171,7 @@ def test_bad_inputs_are_one_line_exit_2(two_trials, tmp_path):
 
 # ----------------------------------------------------------------------------- the operator window
 
+@pytest.mark.sim
 def test_the_operator_window_compares_with_the_last_session(xdisplay, tmp_path):
     import tkinter as tk
 
@@ -200,6 +204,7 @@ def test_the_operator_window_compares_with_the_last_session(xdisplay, tmp_path):
             app._destroy()
 
 
+@pytest.mark.cli
 def test_the_compare_door_refuses_crafted_files_in_one_line(tmp_path):
     """Issue 12's limits at the new door: a zip declaring gigabytes, a FIFO, a folder of junk."""
     import os
@@ -227,6 +232,8 @@ def test_the_compare_door_refuses_crafted_files_in_one_line(tmp_path):
 
 # ----------------------------------------------------------------------------- across people or tasks
 
+@pytest.mark.sim
+@pytest.mark.cli
 def test_refuses_a_patient_against_a_participant_who_share_sub_01(two_trials, tmp_path):
     """Issue 21 item 3: the simulated participant's sub-01 and a simulated patient's sub-01 are
     two people; "progress" between them is a lie."""
@@ -252,6 +259,8 @@ def test_refuses_a_patient_against_a_participant_who_share_sub_01(two_trials, tm
     one_line_exit_2(cli("compare", str(pat), str(p2)), p2.name, "metadata.patient.name", "someone else")
 
 
+@pytest.mark.sim
+@pytest.mark.cli
 def test_refuses_two_task_definitions_that_share_a_label(two_trials, tmp_path):
     a, _ = two_trials
     spec = json.loads((a.parent.parent / "short.json").read_text())
@@ -265,6 +274,7 @@ def test_refuses_two_task_definitions_that_share_a_label(two_trials, tmp_path):
     one_line_exit_2(cli("compare", str(a), str(b)), b.name, a.name, "metadata.task_sha256", "'short'")
 
 
+@pytest.mark.slow
 def test_refuses_the_other_arm_and_lets_a_schema_1_file_through_on_its_label(tmp_path):
     m = cloud((0, 30, 90))
     left = session(tmp_path / "sub-01_task-A_run-1.npz", m)

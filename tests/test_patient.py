@@ -16,8 +16,6 @@ from bullet_therapy.patient import (COHORT, Patient, PatientError, PatientRespon
 from bullet_therapy.session_file import read_session
 from bullet_therapy.tasks import Cloud
 
-pytestmark = [pytest.mark.sim, pytest.mark.cli]
-
 
 GOOD = {"name": "p01",
         "discomfort_clouds": [{"center_deg": [0, 50, 95], "intensity": 0.8, "sigma_deg": [15, 10, 10]}],
@@ -95,6 +93,8 @@ def test_the_cohort_is_seeded_and_each_patient_is_their_own():
         assert Patient.from_dict(pat.to_dict()) == pat      # every draw is a valid patient file
 
 
+@pytest.mark.sim
+@pytest.mark.cli
 def test_a_trial_with_a_patient(tmp_path):
     """A real trial: felt_intensity is the field at the true state, the true map the field on
     the grid, the recovery figures those of the ideal map built from the samples; no beeps;
@@ -132,6 +132,7 @@ def test_a_trial_with_a_patient(tmp_path):
     assert m["recovery"]["error"] > m["recovery"]["floor"] > 0
 
 
+@pytest.mark.cli
 def test_a_patient_with_a_human_input_is_refused(tmp_path):
     pfile = tmp_path / "p.json"
     pfile.write_text(json.dumps(GOOD))
@@ -142,6 +143,8 @@ def test_a_patient_with_a_human_input_is_refused(tmp_path):
     assert not (tmp_path / "runs").exists() or not list((tmp_path / "runs").glob("*.npz"))
 
 
+@pytest.mark.sim
+@pytest.mark.cli
 def test_a_patient_familiarisation_measures_their_gain(tmp_path):
     """The levels are presented as felt discomfort: the familiarisation's gain is the patient's."""
     pfile = tmp_path / "p.json"
@@ -155,6 +158,8 @@ def test_a_patient_familiarisation_measures_their_gain(tmp_path):
                        s.reference_intensity[np.isfinite(s.reference_intensity)])
 
 
+@pytest.mark.sim
+@pytest.mark.cli
 def test_the_functionality_test_with_a_patient_draws_a_map_and_fig4(tmp_path):
     """Paper Fig. 4, headless: free mode (the robot fully compliant, the person moving their own
     arm along the path with AR at 0) with a patient pressing from their field: the map is not
@@ -176,6 +181,7 @@ def test_the_functionality_test_with_a_patient_draws_a_map_and_fig4(tmp_path):
     assert (tmp_path / "rep" / "fig4" / f"{s.path.stem}.png").stat().st_size > 10_000
 
 
+@pytest.mark.sim
 @pytest.mark.parametrize("pose", ["taylor", "exact"])
 def test_compliant_mode_has_every_impedance_parameter_zero(pose):
     from bullet_therapy.world import ControllerParams, TherapyWorld
@@ -192,6 +198,8 @@ def test_compliant_mode_has_every_impedance_parameter_zero(pose):
         w.close()
 
 
+@pytest.mark.sim
+@pytest.mark.cli
 def test_a_hold_the_patient_never_gets_past_ends_a_headless_trial(tmp_path):
     """Discomfort above the level across the path: the delay-aware hold backs off (the felt level
     at the held pose below the level), releases, advances and holds again; headless, the trial
