@@ -146,11 +146,12 @@ def wav_onsets(path):
 # --------------------------------------------------------------------------- tiers
 # Markers (registered in pyproject.toml) split the suite: `sim` (PyBullet: a real world or a
 # trial), `cli` (the command line in a subprocess), `gui` (the X server / Tk windows), and `slow`
-# for the few tests that need none of those but take seconds (a whole analyze draws its figures
-# with matplotlib; real-time audio). What is left, ``pytest -m "not sim and not cli and not gui
-# and not slow"``, is the fast tier, which must import neither pybullet nor tkinter
-# (tests/test_tiers.py checks it). The marks a rule can find are set
-# here; the rest are each file's ``pytestmark``.
+# for the few tests that need none of those but are long in wall time (an analyze or a compare
+# draws its figures with matplotlib; real-time audio and serial wait on the clock). What is
+# left, ``pytest -m "not sim and not cli and not gui and not slow"``, is the fast tier, which
+# must import neither pybullet nor tkinter (tests/test_tiers.py checks it). The marks a rule
+# can find are set here (doctests by module, the xdisplay fixture); the rest are each file's
+# ``pytestmark`` or a test's own.
 
 #: The package's modules whose doctests need a tier (their import loads pybullet or tkinter).
 _DOCTEST_MARKS = {"bullet_therapy.world": ("sim",), "bullet_therapy.gui": ("gui",)}

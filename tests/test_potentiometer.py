@@ -246,6 +246,7 @@ def test_a_never_calibrated_board_reads_0_to_1023(board):
         assert wait_value(src, 1.0)
 
 
+@pytest.mark.slow
 def test_the_newest_value_wins_after_a_backlog(board):
     with PotentiometerInput(board.path, calibration=(0, 1000)) as src:
         assert wait_for(lambda: src.healthy)
@@ -314,6 +315,7 @@ def test_a_silent_board_gives_nan_within_200_ms_and_one_fault_then_restored(boar
         print(f"silent board: NaN {1000 * latency:.0f} ms after the last line")
 
 
+@pytest.mark.slow
 def test_an_unplugged_port_gives_nan_at_once_and_a_replug_restores(board):
     with PotentiometerInput(board.path, calibration=(0, 1000)) as src:
         board.value = 300
@@ -348,6 +350,7 @@ def test_no_valid_line_at_all_is_bad_input(board):
         PotentiometerInput(board.path, wait_first_s=0.3)
 
 
+@pytest.mark.slow
 def test_calibration_round_trip_through_the_json_file(board, config_dir):
     board.value = 40
     prompts = []
@@ -370,6 +373,7 @@ def test_calibration_round_trip_through_the_json_file(board, config_dir):
         assert wait_value(src, 0.5)
 
 
+@pytest.mark.slow
 def test_calibration_refuses_rest_and_full_too_close(board, config_dir):
     board.value = 500
 
@@ -395,6 +399,7 @@ class _Console(io.StringIO):
         return super().write(s)
 
 
+@pytest.mark.slow
 def test_the_calibrate_command_runs_on_a_timer_without_a_terminal(board, config_dir):
     board.value = 1000                     # wired the other way round: rest is high
     out = _Console(board)
