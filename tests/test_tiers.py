@@ -20,10 +20,9 @@ def test_the_fast_tier_loads_no_pybullet_and_no_tkinter(tmp_path):
     out = tmp_path / "modules.json"
     env = {**os.environ, "BULLET_THERAPY_FAST_TIER_CHECK": str(out)}
     env.pop("PYTEST_XDIST_WORKER", None)
-    # this file itself is left out: the check would run itself
-    r = subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "-p", "no:xdist", "-q",
-                        "-m", FAST, "--deselect", "tests/test_tiers.py", "-o", "addopts=-ra --doctest-modules "
-                        "--strict-markers"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
+    # (this test is cli, so the selection leaves it out: it does not run itself)
+    r = subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "-p", "no:xdist", "-q", "-m", FAST],
+                       cwd=ROOT, env=env, capture_output=True, text=True, timeout=600)
     tail = r.stdout.strip().splitlines()[-1] if r.stdout.strip() else r.stderr[-500:]
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-2000:]
     passed = int(re.search(r"(\d+) passed", tail).group(1))
