@@ -13,33 +13,21 @@ import json
 import os
 import shutil
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_helpers import spawn
 from gui_helpers import press_button, shot
 
 ROOT = Path(__file__).resolve().parents[1]
 from conftest import SHOTS  # noqa: E402
 
-pytestmark = pytest.mark.filterwarnings("ignore::DeprecationWarning")
+pytestmark = [pytest.mark.sim, pytest.mark.gui, pytest.mark.filterwarnings("ignore::DeprecationWarning")]
 
 
 # ----------------------------------------------------------------------------- fixtures
-
-@pytest.fixture
-def short_task(tmp_path):
-    """A 9 s task that starts at the edge of a discomfort cloud: the simulated participant
-    presses within a few seconds, so the map grows early."""
-    path = tmp_path / "near.json"
-    path.write_text(json.dumps({
-        "name": "near", "description": "test task: PE 40 -> 70 at SE 90 through a cloud",
-        "start_deg": [0, 40, 90], "waypoints_deg": [[0, 40, 90], [0, 70, 90]],
-        "speed_deg_s": 4.0, "clouds": [{"center_deg": [0, 48, 90], "intensity": 0.9}]}))
-    return str(path)
-
 
 def _app(tmp_path, *argv):
     import tkinter as tk
@@ -70,8 +58,8 @@ def _events(path):
 
 # ----------------------------------------------------------------------------- tests
 
-def test_autostart_sim_map_grows_then_escape_stops_and_ctrl_q_saves(xdisplay, tmp_path, short_task):
-    app = _app(tmp_path, "--task", short_task, "--input", "sim", "--autostart", "--audio", "none")
+def test_autostart_sim_map_grows_then_escape_stops_and_ctrl_q_saves(xdisplay, tmp_path, near_task):
+    app = _app(tmp_path, "--task", near_task, "--input", "sim", "--autostart", "--audio", "none")
     try:
         assert app.pump(10, until=lambda: app.state == "running"), app.last_error
         loop = app.loop
@@ -135,8 +123,8 @@ def test_autostart_sim_map_grows_then_escape_stops_and_ctrl_q_saves(xdisplay, tm
             app._destroy()
 
 
-def test_slider_start_button_pause_and_participant_escape(xdisplay, tmp_path, short_task):
-    app = _app(tmp_path, "--task", short_task, "--input", "slider", "--audio", "none",
+def test_slider_start_button_pause_and_participant_escape(xdisplay, tmp_path, near_task):
+    app = _app(tmp_path, "--task", near_task, "--input", "slider", "--audio", "none",
                "--participant", "P7")
     try:
         assert app.state == "idle"
@@ -188,8 +176,8 @@ def test_slider_start_button_pause_and_participant_escape(xdisplay, tmp_path, sh
             app._destroy()
 
 
-def test_ctrl_q_mid_trial_saves_the_running_trial(xdisplay, tmp_path, short_task):
-    app = _app(tmp_path, "--task", short_task, "--input", "sim", "--autostart", "--audio", "none")
+def test_ctrl_q_mid_trial_saves_the_running_trial(xdisplay, tmp_path, near_task):
+    app = _app(tmp_path, "--task", near_task, "--input", "sim", "--autostart", "--audio", "none")
     try:
         assert app.pump(10, until=lambda: app.state == "running"), app.last_error
         app.pump(1.0)
@@ -199,21 +187,17 @@ def test_ctrl_q_mid_trial_saves_the_running_trial(xdisplay, tmp_path, short_task
         files = sorted((tmp_path / "runs").glob("*.npz"))
         assert len(files) == 1
         s, kinds = _events(files[0])
-        assert "protective_stop" not in kinds and "trial_ended" in kinds or loop.ended
+        # ended by the operator's quit, not stopped, and not the path running out
+        assert "protective_stop" not in kinds and kinds.count("trial_ended") == 1, kinds
+        assert loop.ended == "trial_ended" and s.metadata["ended_by"] == "operator_end"
         assert s.n_samples == loop.k
     finally:
         if not app.closed:
             app._destroy()
 
 
-def _gui_process(tmp_path, *argv, cli=False):
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    if cli:
-        cmd = [sys.executable, str(ROOT / "run_app.py"), "gui", *argv]
-    else:
-        cmd = [sys.executable, str(ROOT / "run_app.py"), "gui", *argv]
-    return subprocess.Popen(cmd, cwd=str(tmp_path), env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+def _gui_process(tmp_path, *argv):
+    return spawn("gui", *argv, cwd=str(tmp_path), env=dict(os.environ, PYTHONPATH=str(ROOT)))
 
 
 def _xdotool(*args, timeout=20):
@@ -230,12 +214,13 @@ def _window(name, proc, timeout=20.0):
     return None
 
 
-def test_keyboard_real_x_keys_into_the_window(xdisplay, tmp_path, short_task):
+@pytest.mark.cli
+def test_keyboard_real_x_keys_into_the_window(xdisplay, tmp_path, near_task):
     """xdotool sends real X key events: hold 7 (70 %), then Escape, then Ctrl+Q."""
     if shutil.which("xdotool") is None:
         pytest.skip("xdotool is not installed")
     out = tmp_path / "runs"
-    proc = _gui_process(tmp_path, "--task", short_task, "--input", "keyboard", "--autostart",
+    proc = _gui_process(tmp_path, "--task", near_task, "--input", "keyboard", "--autostart",
                         "--audio", "none", "--out", str(out))
     try:
         wid = _window("bullet_therapy - operator", proc)
@@ -274,13 +259,14 @@ def test_keyboard_real_x_keys_into_the_window(xdisplay, tmp_path, short_task):
             proc.wait(5)
 
 
+@pytest.mark.cli
 def test_cli_gui_autostart_starts_a_demo_trial(xdisplay, tmp_path):
     """`bullet-therapy gui --task A --input sim --autostart --out DIR` starts at once."""
     if shutil.which("xdotool") is None:
         pytest.skip("xdotool is not installed")
     out = tmp_path / "runs"
     proc = _gui_process(tmp_path, "--task", "A", "--input", "sim", "--autostart", "--audio", "none",
-                        "--out", str(out), cli=True)
+                        "--out", str(out))
     try:
         wid = _window("bullet_therapy - operator", proc, timeout=15)
         if wid is None:
@@ -307,6 +293,7 @@ def test_cli_gui_autostart_starts_a_demo_trial(xdisplay, tmp_path):
 
 
 @pytest.mark.parametrize("what", ["task", "port"])
+@pytest.mark.cli
 def test_bad_input_with_autostart_exits_2_without_a_dialog(xdisplay, tmp_path, what):
     bad = tmp_path / "bad.json"
     bad.write_text('{"name": "x"}')
@@ -334,7 +321,7 @@ def test_map_image_is_the_map_view():
     assert tuple(rgb[0, 0]) == tuple(LUT[0])
 
 
-def test_the_gui_offers_to_recover_trials_cut_short(xdisplay, tmp_path, short_task, monkeypatch):
+def test_the_gui_offers_to_recover_trials_cut_short(xdisplay, tmp_path, near_task, monkeypatch):
     """A journal left by a killed trial: the GUI asks on start and assembles it."""
     from tkinter import messagebox
 
@@ -342,7 +329,7 @@ def test_the_gui_offers_to_recover_trials_cut_short(xdisplay, tmp_path, short_ta
     from bullet_therapy.trial import Trial, TrialSpec
 
     out = tmp_path / "runs"
-    trial = Trial.open(TrialSpec(task=short_task, out=str(out), audio="none"))
+    trial = Trial.open(TrialSpec(task=near_task, out=str(out), audio="none"))
     trial.begin()
     trial.loop.advance(250)
     trial.loop.recorder.flush(trial.loop)   # what a killed process leaves: a journal, no file
@@ -351,7 +338,7 @@ def test_the_gui_offers_to_recover_trials_cut_short(xdisplay, tmp_path, short_ta
     assert journal.exists()
     asked = []
     monkeypatch.setattr(messagebox, "askyesno", lambda *a, **k: asked.append(a) or True)
-    app = _app(tmp_path, "--task", short_task, "--input", "sim", "--audio", "none")
+    app = _app(tmp_path, "--task", near_task, "--input", "sim", "--audio", "none")
     try:
         app.pump(1.0, until=lambda: not journal.exists())
     finally:
@@ -361,7 +348,7 @@ def test_the_gui_offers_to_recover_trials_cut_short(xdisplay, tmp_path, short_ta
     assert s.metadata["recovered"] is True and s.n_samples == 251
 
 
-def test_replay_grows_the_map_back_to_the_files_map(xdisplay, tmp_path, short_task):
+def test_replay_grows_the_map_back_to_the_files_map(xdisplay, tmp_path, near_task):
     """`replay` plays a trial back: mid-way the map is part-drawn, at the end it is the file's."""
     import numpy as np
 
@@ -371,7 +358,7 @@ def test_replay_grows_the_map_back_to_the_files_map(xdisplay, tmp_path, short_ta
     from bullet_therapy.trial import TrialSpec
 
     out = tmp_path / "runs"
-    assert run_trial(TrialSpec(task=short_task, out=str(out), audio="none")) == 0
+    assert run_trial(TrialSpec(task=near_task, out=str(out), audio="none")) == 0
     path = out / "sub-01_task-near_run-1.npz"
     s = read_session(path)
     w = ReplayWindow(path, speed=10.0)
@@ -389,10 +376,10 @@ def test_replay_grows_the_map_back_to_the_files_map(xdisplay, tmp_path, short_ta
     w.quit()
 
 
-def test_the_3d_view_drawn_by_egl_says_so_in_the_timing_panel(xdisplay, tmp_path, short_task):
+def test_the_3d_view_drawn_by_egl_says_so_in_the_timing_panel(xdisplay, tmp_path, near_task):
     """``gui --renderer egl``: the operator's 3-D view is PyBullet's OpenGL renderer in an EGL
     context (no PyBullet window), the robot is drawn in it, and the timing panel names it."""
-    app = _app(tmp_path, "--task", short_task, "--input", "sim", "--autostart", "--audio", "none",
+    app = _app(tmp_path, "--task", near_task, "--input", "sim", "--autostart", "--audio", "none",
                "--renderer", "egl")
     try:
         assert app.pump(10, until=lambda: app.state == "running"), app.last_error
@@ -412,7 +399,7 @@ def test_the_3d_view_drawn_by_egl_says_so_in_the_timing_panel(xdisplay, tmp_path
             app._destroy()
 
 
-def test_a_simulated_patient_in_the_gui_with_the_shoulder_calibrated_first(xdisplay, tmp_path, short_task):
+def test_a_simulated_patient_in_the_gui_with_the_shoulder_calibrated_first(xdisplay, tmp_path, near_task):
     """``gui --patient FILE --calibrate-shoulder``: the set-up's check button is on, the robot
     fits the GH centre before the trial (the person's is 15 mm superior), the patient presses
     what they feel, and Ctrl+Q saves it all."""
@@ -420,7 +407,7 @@ def test_a_simulated_patient_in_the_gui_with_the_shoulder_calibrated_first(xdisp
     pfile.write_text(json.dumps({"name": "pg", "discomfort_clouds": [
         {"center_deg": [0, 48, 90], "intensity": 0.9, "sigma_deg": [15, 8, 8]}],
         "response": {"delay_s": 0.5, "gain": 0.8}}))
-    app = _app(tmp_path, "--task", short_task, "--patient", str(pfile), "--gh-offset-mm", "0,15,0",
+    app = _app(tmp_path, "--task", near_task, "--patient", str(pfile), "--gh-offset-mm", "0,15,0",
                "--calibrate-shoulder", "--autostart")
     try:
         assert app.var_calibrate.get()

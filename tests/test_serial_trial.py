@@ -2,16 +2,19 @@
 plugged back in mid-trial: the trial goes on, the fault is logged, nothing stale is drawn."""
 
 import json
-import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from bullet_therapy.discomfort_map import DiscomfortMap
 from bullet_therapy.session_file import read_session
 from fake_board import FakeBoard
+
+from cli_helpers import spawn
+
+pytestmark = [pytest.mark.sim, pytest.mark.cli]
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -23,10 +26,8 @@ def test_unplug_and_replug_during_a_trial(tmp_path, monkeypatch):
                                 "speed_deg_s": 3.0, "clouds": [{"center_deg": [0, 10, 90], "intensity": 0.8}]}))
     board = FakeBoard(tmp_path, value=700)      # a steady press of 700/1023
     try:
-        proc = subprocess.Popen([sys.executable, str(ROOT / "run_app.py"), "trial", "--headless",
-                                 "--task", str(task), "--input", f"serial:{board.path}", "--audio", "none",
-                                 "--out", str(tmp_path / "runs")], cwd=ROOT, stdout=subprocess.PIPE,
-                                stderr=subprocess.PIPE, text=True)
+        proc = spawn("trial", "--headless", "--task", str(task), "--input", f"serial:{board.path}", "--audio", "none",
+                     "--out", str(tmp_path / "runs"), cwd=ROOT)
         journal = tmp_path / "runs" / "sub-01_task-short_run-1.journal"
         deadline = time.monotonic() + 60
         while not journal.exists() and time.monotonic() < deadline:
@@ -52,7 +53,7 @@ def test_unplug_and_replug_during_a_trial(tmp_path, monkeypatch):
     assert np.all(np.isnan(i[faulted])) and faulted.sum() > 50
     ok = np.isfinite(i)
     np.testing.assert_allclose(i[ok][10:], 700 / 1023, atol=1e-9)
-    assert s.metadata["input"] == f"serial:{board.path}" or s.metadata["input"].startswith("serial:")
+    assert s.metadata["input"] == f"serial:{board.path}"
     # The robot held while the input was stale (after 200 ms of fault) and then finished its
     # path (20 deg at 3 deg/s plus the 1 s of ramps = 7.67 s of task time).
     ref_pe = s.alpha_ref_deg[:, 1]
