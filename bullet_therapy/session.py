@@ -414,9 +414,8 @@ class TrialLoop:
         """The metadata of DESIGN.md section 3 for this trial, events as logged so far.
 
         ``ended_by`` and ``completed`` only once the trial is over: the journal's header is
-        this metadata at `begin`, and a trial assembled from it by ``recover`` must read as
-        cut short (``trial_end`` derives ``fault`` from its ``recovered``), not as a path
-        delivered."""
+        this metadata at `begin`, and a trial assembled from it by ``recover`` (which writes
+        ``fault``) must never inherit a path delivered."""
         cfg = self.config
         ending = {"ended_by": self.ended_by, "completed": self.ended_by == "path_end"} if self.done else {}
         return {
