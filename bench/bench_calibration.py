@@ -40,13 +40,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bullet_therapy.gh_calibration import (CalibrationError, check_calibration,  # noqa: E402
                                            MAX_RESIDUAL_MM, MIN_CONDITION)
-from bullet_therapy.inputs import SimInput  # noqa: E402
-from bullet_therapy.progress import ProgressBar  # noqa: E402
+from bullet_therapy.devices.inputs.base import SimInput  # noqa: E402
+from bullet_therapy.commands.progress import ProgressBar  # noqa: E402
 from bullet_therapy.reachability import UnreachableError  # noqa: E402
-from bullet_therapy.session import SessionConfig, TrialLoop  # noqa: E402
+from bullet_therapy.trials.loop import SessionConfig, TrialLoop  # noqa: E402
 from bullet_therapy.shoulder import BraceTie, UPPER_ARM_M, asl_to_shoulder_frame  # noqa: E402
 from bullet_therapy.tasks import load_task  # noqa: E402
-from bullet_therapy.world import HumanArm, TherapyWorld, p  # noqa: E402
+from bullet_therapy.sim.world import HumanArm, TherapyWorld, p  # noqa: E402
 
 TASKS = ("A", "B", "C")
 NOISE_DEG = (0.01, 0.05)

@@ -117,7 +117,7 @@ def trial_child(marks_path, argv):
     marks = {"n": 0, "first": [], "last": 0.0}
     _marking_stepper(p, marks)
     sys.path.insert(0, str(ROOT))
-    from bullet_therapy.cli import main
+    from bullet_therapy.commands.cli import main
 
     try:
         rc = main(argv)
@@ -132,7 +132,7 @@ def _setup(task_name, tmp):
     import numpy as np
 
     from bullet_therapy.tasks import load_task
-    from bullet_therapy.world import _H_FOREARM, TherapyWorld, assets_dir, iiwa, p
+    from bullet_therapy.sim.world import _H_FOREARM, TherapyWorld, assets_dir, iiwa, p
 
     task = load_task(task_name)
     w = TherapyWorld(side="left")

@@ -84,7 +84,7 @@ def bench_task(seconds, out_dir):
 def make_app(argv):
     import tkinter as tk
 
-    from bullet_therapy.cli import build_parser, spec_from_args
+    from bullet_therapy.commands.cli import build_parser, spec_from_args
     from bullet_therapy.gui.operator_window import OperatorApp
 
     args = build_parser().parse_args(["gui", *argv])

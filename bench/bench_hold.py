@@ -45,7 +45,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from bullet_therapy.progress import ProgressBar  # noqa: E402
+from bullet_therapy.commands.progress import ProgressBar  # noqa: E402
 from bullet_therapy.safety import DEFAULT_MARGIN_S, gain_at_level  # noqa: E402
 
 TARGET_SHARE = 0.95
@@ -155,7 +155,7 @@ def _timeout(to):
 # -- the shell: real trials -----------------------------------------------------------
 
 def _open(spec):
-    from bullet_therapy.trial import Trial
+    from bullet_therapy.trials.trial import Trial
 
     trial = Trial.open(spec, accelerated_audio_note=False)
     trial.begin()
@@ -165,7 +165,7 @@ def _open(spec):
 def run_fam(job):
     """A patient's familiarisation: ``(name, summary)``, what it measured
     (``metadata["familiarisation"]``: ``delay_s``, ``gain``, ``levels``, ``pressed``)."""
-    from bullet_therapy.trial import TrialSpec
+    from bullet_therapy.trials.trial import TrialSpec
 
     trial = _open(TrialSpec(task="fam", participant=job["name"], patient=job["patient_file"],
                             seed=job["seed"], audio="none", out=job["out"]))
@@ -179,7 +179,7 @@ def run_fam(job):
 
 def run_task(job):
     """One trial with a discomfort hold; returns ``(job, holds, capped)``."""
-    from bullet_therapy.trial import TrialSpec
+    from bullet_therapy.trials.trial import TrialSpec
 
     spec = TrialSpec(task=job["task"], participant=job["name"], patient=job["patient_file"],
                      seed=job["seed"], audio="none", out=job["out"], discomfort_stop=job["level"],

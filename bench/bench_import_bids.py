@@ -25,13 +25,13 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from bullet_therapy.bids import export_bids  # noqa: E402
-from bullet_therapy.session_file import empty_arrays, example_metadata, read_session, write_session  # noqa: E402
+from bullet_therapy.storage.bids_export import export_bids  # noqa: E402
+from bullet_therapy.storage.session_file import empty_arrays, example_metadata, read_session, write_session  # noqa: E402
 
 _CHILD = """
 import json, resource, sys, time
 sys.path.insert(0, sys.argv[1])
-from bullet_therapy.bids import import_bids
+from bullet_therapy.storage.bids_export import import_bids
 t0 = time.perf_counter()
 done = import_bids(sys.argv[2], sys.argv[3])
 hwm = [int(x.split()[1]) / 1024 for x in open("/proc/self/status") if x.startswith("VmHWM:")]

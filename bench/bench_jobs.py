@@ -6,7 +6,7 @@ Runs the same study (the real command line, into fresh folders, ``--audio none``
 ``--jobs 1`` and with ``--jobs 2``, alternating, ``--repeats`` times each, and prints the
 median wall times and their ratio (the scaling). The ceiling is what this machine gives two
 independent processes: two plain ``trial --headless --task A`` one after the other against
-side by side, in the same run. The deterministic start-up IK (`bullet_therapy.ik_cache`) is
+side by side, in the same run. The deterministic start-up IK (`bullet_therapy.sim.ik_cache`) is
 warm for every run (a shared cache folder filled once, untimed), as it is on a machine that
 has run a trial of these tasks before; ``--cold`` gives every run an empty one instead.
 

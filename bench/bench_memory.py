@@ -18,11 +18,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bullet_therapy.inputs import SimInput  # noqa: E402
-from bullet_therapy.session import SessionConfig, TrialLoop  # noqa: E402
+from bullet_therapy.devices.inputs.base import SimInput  # noqa: E402
+from bullet_therapy.trials.loop import SessionConfig, TrialLoop  # noqa: E402
 from bullet_therapy.tasks import load_task  # noqa: E402
-from bullet_therapy.trial import JournalRecorder  # noqa: E402
-from bullet_therapy.world import TherapyWorld  # noqa: E402
+from bullet_therapy.trials.trial import JournalRecorder  # noqa: E402
+from bullet_therapy.sim.world import TherapyWorld  # noqa: E402
 
 
 def rss_mb():

@@ -15,7 +15,7 @@ the report's ``recovery.png`` to ``--figure``. Into a fresh temporary folder unl
 is given (then re-running resumes it).
 
 Until the command line has ``--patients`` the study is run through
-`bullet_therapy.study.run_study` in a subprocess (said in one line).
+`bullet_therapy.study.run.run_study` in a subprocess (said in one line).
 """
 
 from __future__ import annotations
@@ -48,7 +48,7 @@ def study_command(a, out, env):
         return command() + ["study", "--patients", str(a.patients), "--repetitions", str(a.repetitions),
                             "--tasks", a.tasks, "--out", str(out), "--seed", str(a.seed), "--jobs", str(a.jobs),
                             "--audio", "none"], True
-    code = ("import sys; from bullet_therapy.study import StudySpec, "
+    code = ("import sys; from bullet_therapy.study.run import StudySpec, "
             "run_study; sys.exit(run_study(StudySpec(participants=0, patients=%d, repetitions=%d, tasks=%r, "
             "out=%r, seed=%d, jobs=%d)))" % (a.patients, a.repetitions, a.tasks, str(out), a.seed, a.jobs))
     return [sys.executable, "-c", code], False
@@ -76,7 +76,7 @@ def main(argv=None):
     cmd, real_cli = study_command(a, out, env)
     if not real_cli:
         print("bench_patients: the command line has no `study --patients` yet: running "
-              "bullet_therapy.study.run_study in a subprocess with the same options")
+              "bullet_therapy.study.run.run_study in a subprocess with the same options")
     t0 = time.perf_counter()
     # stderr (the progress bar) is shown as it runs: this takes minutes
     r = subprocess.run(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, text=True)

@@ -36,7 +36,7 @@ def command():
 
 def renderer_costs(frames):
     """{renderer name: per-frame seconds} for the 3-D view's renderers."""
-    from bullet_therapy.world import TherapyWorld
+    from bullet_therapy.sim.world import TherapyWorld
 
     out = {}
     for choice in ("tiny", "egl"):
@@ -78,7 +78,7 @@ def main(argv=None):
         print(f"  {name:32s} median {1000 * np.median(ts):6.1f} ms   p90 {1000 * np.percentile(ts, 90):6.1f} ms"
               f"   ({len(ts)} frames)")
 
-    from bullet_therapy.xserver import start_xvfb, stop
+    from tools.xserver import start_xvfb, stop
 
     proc, display = start_xvfb("-screen", "0", "1280x1024x24", "+extension", "GLX", "+render")
     if proc is None:

@@ -22,10 +22,10 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from bullet_therapy.inputs import SimInput  # noqa: E402
-from bullet_therapy.session import SessionConfig, TrialLoop  # noqa: E402
+from bullet_therapy.devices.inputs.base import SimInput  # noqa: E402
+from bullet_therapy.trials.loop import SessionConfig, TrialLoop  # noqa: E402
 from bullet_therapy.tasks import Task, load_task  # noqa: E402
-from bullet_therapy.world import DT, HumanArm, TherapyWorld, p  # noqa: E402
+from bullet_therapy.sim.world import DT, HumanArm, TherapyWorld, p  # noqa: E402
 
 
 def trapezoid(waypoints, speed=4.0):

@@ -24,7 +24,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from bullet_therapy.study_manifest import read_manifest  # noqa: E402
+from bullet_therapy.study.manifest import read_manifest  # noqa: E402
 
 
 def command():

@@ -66,7 +66,7 @@ def record(tasks=("A", "B", "C"), side="left"):
     """Run one real headless trial per task and keep its estimated path."""
     import tempfile
 
-    from bullet_therapy.trial import Trial, TrialSpec
+    from bullet_therapy.trials.trial import Trial, TrialSpec
 
     DATA.mkdir(parents=True, exist_ok=True)
     for name in tasks:

@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
-from bullet_therapy.analysis import _draw_path, _extent, _pyplot  # noqa: E402
+from bullet_therapy.analysis.analyze import _draw_path, _extent, _pyplot  # noqa: E402
 from bullet_therapy.discomfort_map import interpolate_layer  # noqa: E402
 from bullet_therapy.tasks import load_task, trilinear  # noqa: E402
 from fit_participant import load_path  # noqa: E402

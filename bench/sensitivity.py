@@ -24,7 +24,7 @@ sys.path.insert(0, str(ROOT / "bench"))
 
 from bullet_therapy.cohort_replay import cohort_means, replay_cohort  # noqa: E402
 from bullet_therapy.metrics import baselines  # noqa: E402
-from bullet_therapy.progress import ProgressBar  # noqa: E402
+from bullet_therapy.commands.progress import ProgressBar  # noqa: E402
 from bullet_therapy.tasks import Task, load_task, trilinear  # noqa: E402
 from fit_participant import load_path  # noqa: E402
 

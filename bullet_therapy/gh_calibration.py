@@ -10,7 +10,7 @@ a rigid body turning about one fixed point. `score_fit` finds that point with th
 of the fit (the centre in the flange frame, `GHFit.center_local_m`). `check_calibration`
 refuses a fit whose residual or conditioning says the data cannot be trusted.
 
-Pure numpy: the motion itself is run by :meth:`bullet_therapy.world.TherapyWorld.calibrate_shoulder`.
+Pure numpy: the motion itself is run by :meth:`bullet_therapy.sim.world.TherapyWorld.calibrate_shoulder`.
 
 >>> import numpy as np
 >>> from bullet_therapy.shoulder import rot_x, rot_y

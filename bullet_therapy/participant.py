@@ -299,7 +299,7 @@ def respond(t, reference_intensity, model=None, seed=0):
 
     The beeps follow ``reference_intensity`` (the beep law, `beeps.BeepScheduler`) and the
     participant hears each onset at the first sample at or after it, as in
-    `bullet_therapy.session.TrialLoop`. Used to re-run participant models offline on a logged
+    `bullet_therapy.trials.loop.TrialLoop`. Used to re-run participant models offline on a logged
     therapy trial (calibration, what-if studies). Returns ``(intensity (N,), onsets (M,))``.
     """
     t = np.asarray(t, dtype=float)

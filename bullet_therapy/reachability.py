@@ -178,7 +178,7 @@ def clear_memory():
 def remembered(kind, fields, compute, store=None):
     """The arrays ``compute()`` returns (a dict of name -> ndarray) for the question ``kind``,
     ``fields``: from this process's memory, else from ``store`` (``load(kind, key)`` /
-    ``save(kind, key, arrays)``: the shell's `bullet_therapy.ik_cache.DISK`), else computed
+    ``save(kind, key, arrays)``: the shell's `bullet_therapy.sim.ik_cache.DISK`), else computed
     (and kept in both). The caller gets its own copies. An exception from ``compute`` passes
     through and nothing is kept."""
     counts = COUNTS.setdefault(kind, [0, 0])
@@ -282,7 +282,7 @@ def check_path(path_deg, side="left", placement=None, tie=BraceTie(), upper_arm_
                margin_deg=MARGIN_DEG, q_start=None, max_step_deg=1.0, candidates=8, store=None):
     """Check that the robot can follow a whole shoulder-space path, before anything moves.
 
-    `remembered` (in ``store`` too: the world keeps it on disk, `bullet_therapy.ik_cache`):
+    `remembered` (in ``store`` too: the world keeps it on disk, `bullet_therapy.sim.ik_cache`):
     every trial and every repetition of a study asks the same question (about 0.5 s of IK
     each time), and the answer depends on the arguments alone.
 

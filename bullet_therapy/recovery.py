@@ -19,7 +19,7 @@ the raw map was above it scores 0, further below it is negative (worse than raw)
 inflating a map can never pass for closing the gap. Averaging the errors first would let one
 trial's overshoot cancel another's shortfall.
 
-Pure numpy, no I/O: `bullet_therapy.analysis` reads the files and writes the tables.
+Pure numpy, no I/O: `bullet_therapy.analysis.analyze` reads the files and writes the tables.
 """
 
 from __future__ import annotations

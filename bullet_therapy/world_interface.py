@@ -1,6 +1,6 @@
 """What `session.TrialLoop` asks of its world, as a `typing.Protocol`.
 
-The real world is `bullet_therapy.world.TherapyWorld` (PyBullet). The protocol is written out
+The real world is `bullet_therapy.sim.world.TherapyWorld` (PyBullet). The protocol is written out
 so that another world (the tests' kinematic ``FakeWorld``) can stand in for the loop without
 importing PyBullet, and a check (``isinstance(world, World)``) can say whether one fits.
 This module imports nothing heavy on purpose.

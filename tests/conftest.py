@@ -17,7 +17,7 @@ from hypothesis import HealthCheck, settings
 settings.register_profile("noisy", deadline=None, suppress_health_check=[HealthCheck.too_slow])
 settings.load_profile("noisy")
 
-# The start-up IK cache (bullet_therapy.ik_cache) of this test session only: the tests neither
+# The start-up IK cache (bullet_therapy.sim.ik_cache) of this test session only: the tests neither
 # read what another run left in ~/.cache nor leave anything there; the command-line tests'
 # subprocesses inherit it.
 _CACHE = tempfile.TemporaryDirectory(prefix="bullet_therapy_test_cache_")
@@ -45,7 +45,7 @@ def xdisplay():
         import tkinter  # noqa: F401
     except ImportError:
         pytest.skip("this Python has no tkinter")
-    from bullet_therapy.xserver import start_xvfb, stop
+    from tools.xserver import start_xvfb, stop
 
     proc, display = start_xvfb("-screen", "0", "1600x1000x24")
     if proc is None:
@@ -154,7 +154,7 @@ def wav_onsets(path):
 # ``pytestmark`` or a test's own.
 
 #: The package's modules whose doctests need a tier (their import loads pybullet or tkinter).
-_DOCTEST_MARKS = {"bullet_therapy.world": ("sim",), "bullet_therapy.gui": ("gui",)}
+_DOCTEST_MARKS = {"bullet_therapy.sim": ("sim",), "bullet_therapy.gui": ("gui",)}
 #: Fixtures that bring a tier with them.
 _FIXTURE_MARKS = {"xdisplay": "gui"}
 _TIER_MARKS = ("sim", "cli", "gui", "slow")

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from bullet_therapy.session_file import ARRAY_KEYS
+from bullet_therapy.storage.session_file import ARRAY_KEYS
 
 GOLDEN = Path(__file__).resolve().parent / "golden"
 sys.path.insert(0, str(GOLDEN))

@@ -37,13 +37,13 @@ def test_the_tier_marks_are_read_from_a_file_without_importing_it(tmp_path):
     expression could select."""
     import conftest
 
-    f = ROOT / "tests" / "test_world.py"
+    f = ROOT / "tests" / "sim" / "test_world.py"
     assert conftest._file_marks(f) == {"sim"}
-    assert conftest._file_marks(ROOT / "tests" / "test_gui.py") == {"sim", "gui"}
-    assert conftest._file_marks(ROOT / "tests" / "test_metrics.py") == set()
-    assert conftest._file_marks(ROOT / "bullet_therapy" / "world.py") == {"sim"}
+    assert conftest._file_marks(ROOT / "tests" / "gui" / "test_gui.py") == {"sim", "gui"}
+    assert conftest._file_marks(ROOT / "tests" / "core" / "test_metrics.py") == set()
+    assert conftest._file_marks(ROOT / "bullet_therapy" / "sim" / "world.py") == {"sim"}
     assert conftest._file_marks(ROOT / "bullet_therapy" / "gui" / "operator_window.py") == {"gui"}
-    assert conftest._file_marks(ROOT / "bullet_therapy" / "session.py") == set()
+    assert conftest._file_marks(ROOT / "bullet_therapy" / "trials" / "loop.py") == set()
     assert conftest._cannot_match(FAST, {"sim"})
     assert conftest._cannot_match(FAST, {"cli", "gui"})
     assert not conftest._cannot_match(FAST, set())

@@ -10,7 +10,7 @@
 - `runner.RealtimeDriver`: the session loop paced to the wall clock from Tk's ``after()``;
 - `map_view`, `widgets`: drawing.
 
-`run` is what ``bullet_therapy.app.run_gui`` calls when there is a display. Installed as
+`run` is what ``bullet_therapy.commands.app.run_gui`` calls when there is a display. Installed as
 ``bullet_therapy.gui``: the only package that imports tkinter.
 """
 
@@ -26,7 +26,7 @@ class NoDisplay(RuntimeError):
 
 
 def run(spec, autostart=False):
-    """Open the windows for the `bullet_therapy.trial.TrialSpec` ``spec`` (the set-up starts
+    """Open the windows for the `bullet_therapy.trials.trial.TrialSpec` ``spec`` (the set-up starts
     from it) and run until they close.
 
     Returns the exit status: 0 after Ctrl+Q or a closed window (every trial saved), 2 when

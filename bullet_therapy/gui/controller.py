@@ -1,6 +1,6 @@
 """The operator window's logic about its trial, without Tk: what the window forwards events to.
 
-One trial at a time goes through the one lifecycle (`bullet_therapy.trial.Trial`), paced to the
+One trial at a time goes through the one lifecycle (`bullet_therapy.trials.trial.Trial`), paced to the
 wall clock by `runner.RealtimeDriver`. The controller holds the trial's state (``idle``,
 ``running``, ``paused``, ``ended``), makes the operator's calls (pause, resume, end, protective
 stop, save) in the right order on the loop, the driver and the sink, and never drops a trial:
@@ -18,8 +18,8 @@ from __future__ import annotations
 import sys
 import time
 
-from bullet_therapy.errors import NotSaved
-from bullet_therapy.trial import RealtimeFactor, Trial
+from ..errors import NotSaved
+from ..trials.trial import RealtimeFactor, Trial
 
 from .runner import RealtimeDriver
 

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bullet_therapy.shoulder import RANGES_DEG
+from ..shoulder import RANGES_DEG
 
 __all__ = ["hot_lut", "colour_hex", "colour_top", "GridImage", "ppm_bytes", "Axis", "View", "Trail",
            "PlotArea", "MapView", "StatePlot", "VIEW_MODES"]

@@ -1,9 +1,9 @@
 """The operator's window: set up a trial, watch the map grow, stop the robot.
 
-One Tk thread runs everything: the session loop (`bullet_therapy.session.TrialLoop`, paced to
+One Tk thread runs everything: the session loop (`bullet_therapy.trials.loop.TrialLoop`, paced to
 the wall clock by `gui.runner.RealtimeDriver` from ``after()``), the drawing of both windows,
 and the forwarding of the participant's key and slider events to their input source. A serial
-board's reader thread only fills its own slot (`bullet_therapy.potentiometer`). The GUI owns
+board's reader thread only fills its own slot (`bullet_therapy.devices.inputs.serial`). The GUI owns
 no science: the map, the beep law, the safety logic, the file format are the core's.
 
 Layout, top to bottom, left to right:
@@ -20,12 +20,12 @@ Layout, top to bottom, left to right:
   and the view: the PE x SE layer at a chosen AR, the maximum over AR, or the AR x SE
   cross-section at a chosen PE (Fig. 3); with ``--strain-map FILE`` the right-hand map shows,
   at the operator's choice, the reference, the strain map (normalised) or the combined map
-  (`bullet_therapy.strain_map.StrainViews`);
+  (`bullet_therapy.storage.strain_map.StrainViews`);
 - the live column: the 3-D camera view, the participant's input, a 10 s strip chart of input and
   reference intensity, the beep lamp, the shoulder state, the robot, the input device, timing.
 
 Ctrl+Q (either window) or closing a window saves and quits (exit status 0); a trial that has
-not been saved is saved first (`bullet_therapy.trial.Trial.save`), never dropped.
+not been saved is saved first (`bullet_therapy.trials.trial.Trial.save`), never dropped.
 """
 
 from __future__ import annotations
@@ -41,8 +41,8 @@ from tkinter import filedialog, messagebox, ttk
 
 import numpy as np
 
-from bullet_therapy.errors import BadInput
-from bullet_therapy.strain_map import SECOND_VIEWS, StrainViews
+from ..errors import BadInput
+from ..storage.strain_map import SECOND_VIEWS, StrainViews
 
 from .map_view import MapView, Trail, View, colour_top, ppm_bytes
 from .participant_window import ParticipantWindow
@@ -78,7 +78,7 @@ def _input_kind(spec):
 class OperatorApp:
     """The operator's window and the participant's, around one trial at a time.
 
-    ``spec``: the `bullet_therapy.trial.TrialSpec` the set-up starts from (the command line's
+    ``spec``: the `bullet_therapy.trials.trial.TrialSpec` the set-up starts from (the command line's
     trial options); ``autostart``: start that trial at once, no dialog. Build it, then `run`
     (Tk's main loop) or, in tests, `pump` for a while. ``exit_status`` is what `run` returns.
     """
@@ -154,7 +154,7 @@ class OperatorApp:
 
     def _offer_recovery(self):
         """Trials cut short (a crash, a kill) leave journals: offer to assemble them."""
-        from bullet_therapy.journal import SUFFIX, recover
+        from ..trials.journal import SUFFIX, recover
 
         out = Path(self.args.out)
         journals = sorted(out.glob(f"*{SUFFIX}")) + sorted(out.glob(f"sub-*/*{SUFFIX}")) if out.is_dir() else []
@@ -498,7 +498,7 @@ class OperatorApp:
             self._choose_task_file()
             return
         try:
-            from bullet_therapy.tasks import load_task
+            from ..tasks import load_task
             t = load_task(self.task_file if choice == "file" else choice)
             # the first sentence, whole (wrapped): the set-up column has room for no more
             desc = first_sentence(t.description or t.name)
@@ -547,7 +547,7 @@ class OperatorApp:
 
     def _scan_ports(self):
         try:
-            from bullet_therapy.potentiometer import list_ports
+            from ..devices.inputs.serial import list_ports
             ports = [p.device for p in list_ports()]
         except Exception as e:  # noqa: BLE001 - pyserial missing or no permission
             ports = []
@@ -564,9 +564,9 @@ class OperatorApp:
         if self.state in ("running", "paused", "preparing"):
             return
         try:
-            from bullet_therapy import potentiometer
+            from ..devices.inputs import serial as potentiometer
         except ImportError as e:
-            self._report(f"calibration needs bullet_therapy.potentiometer: {e}")
+            self._report(f"calibration needs bullet_therapy.devices.inputs.serial: {e}")
             return
         lines = []
 
@@ -727,13 +727,13 @@ class OperatorApp:
     def _make_source(self, args):
         kind = _input_kind(args.input)
         if kind == "keyboard":
-            from bullet_therapy.button_inputs import KeyboardInput
+            from ..devices.inputs.buttons import KeyboardInput
             return KeyboardInput()
         if kind == "slider":
-            from bullet_therapy.button_inputs import SliderInput
+            from ..devices.inputs.buttons import SliderInput
             return SliderInput()
         if kind == "serial":
-            from bullet_therapy.potentiometer import PotentiometerInput
+            from ..devices.inputs.serial import PotentiometerInput
             return PotentiometerInput(args.input)
         return None       # sim: Trial.open makes the simulated participant from the seed
 
@@ -788,7 +788,7 @@ class OperatorApp:
             return False
         loop = self.loop
         self.trial_args = args
-        from bullet_therapy.button_inputs import EventClock
+        from ..devices.inputs.buttons import EventClock
         self._event_clock = EventClock(clock=self.driver.session_now)
         self.trail.clear()
         self.hist.clear()
@@ -803,7 +803,7 @@ class OperatorApp:
         kind = _input_kind(args.input)
         key_table = None
         if kind == "keyboard":
-            from bullet_therapy.button_inputs import KEY_TABLE
+            from ..devices.inputs.buttons import KEY_TABLE
             key_table = KEY_TABLE
         self.participant.configure_for(kind, key_table, self.var_cue.get(), waypoints)
         self.state = "running"
@@ -833,7 +833,7 @@ class OperatorApp:
     def _open_audio(self, spec):
         """The trial's sink (the GUI runs on the wall clock: auto means a live device if one
         works); a named backend that cannot work falls back to none, saying why."""
-        from bullet_therapy.audio import NullSink, open_audio
+        from ..devices.audio import NullSink, open_audio
 
         try:
             sink, message = open_audio(spec.audio, volume=spec.volume)
@@ -856,7 +856,7 @@ class OperatorApp:
             if self.ctl.resume():
                 self.state = "running"
                 # the session clock stood still: learn the X clock's offset afresh
-                from bullet_therapy.button_inputs import EventClock
+                from ..devices.inputs.buttons import EventClock
                 self._event_clock = EventClock(clock=self.driver.session_now)
         self._refresh_controls()
 
@@ -911,7 +911,7 @@ class OperatorApp:
         if self.state in ("running", "paused"):
             self.end_trial("operator")
             return self.saved_path is not None
-        from bullet_therapy.errors import NotSaved
+        from ..errors import NotSaved
 
         try:
             saved = self.ctl.save()
@@ -939,7 +939,7 @@ class OperatorApp:
         if choice == "file":
             # a task file's label is its sanitised name: taken from the last saved trial's file
             # name (cheap; loading the file here would check its path on every refresh)
-            from bullet_therapy.session_file import parse_session_name
+            from ..storage.session_file import parse_session_name
             parsed = parse_session_name(self.saved_path) if self.saved_path else None
             task = parsed[1] if parsed else None
         folder = self.var_out.get().strip() or "runs"
@@ -949,13 +949,13 @@ class OperatorApp:
         folder, participant, task = self._compare_who()
         if task is None:
             return []
-        from bullet_therapy.compare import sessions_of
+        from ..analysis.compare import sessions_of
         return sessions_of(folder, participant, task)
 
     def compare_last(self):
         """Compare the last two saved sessions of the set-up's participant and task
-        (`bullet_therapy.compare`): the summary line in the status bar, the figure in a window."""
-        from bullet_therapy.compare import compare_files, last_two
+        (`bullet_therapy.analysis.compare`): the summary line in the status bar, the figure in a window."""
+        from ..analysis.compare import compare_files, last_two
 
         folder, participant, task = self._compare_who()
         try:
@@ -1227,7 +1227,7 @@ class OperatorApp:
     def quit(self):
         """Ctrl+Q, a window closed, SIGINT or SIGTERM: save what is not saved, close
         everything; exit 0 (130 / 143 after a signal), 4 if a trial could not be saved."""
-        from bullet_therapy.errors import EXIT_NOT_SAVED
+        from ..errors import EXIT_NOT_SAVED
 
         if self.closed:
             return
@@ -1589,7 +1589,7 @@ class OperatorApp:
     def run(self):
         """Tk's main loop until the windows close; returns the exit status. SIGINT and SIGTERM
         save the trial and quit (exit 130 / 143), as Ctrl+Q does."""
-        from bullet_therapy.trial import interrupts_end
+        from ..trials.trial import interrupts_end
 
         with interrupts_end(self._signalled):
             try:
@@ -1603,7 +1603,7 @@ class OperatorApp:
 
     def _signalled(self, name):
         """A signal arrived (Ctrl+C in the terminal, SIGTERM): quit from Tk's loop, saving."""
-        from bullet_therapy.errors import EXIT_SIGINT, EXIT_SIGTERM
+        from ..errors import EXIT_SIGINT, EXIT_SIGTERM
 
         self.signal_status = {"SIGINT": EXIT_SIGINT, "SIGTERM": EXIT_SIGTERM}.get(name, EXIT_SIGINT)
         self.signal_name = name

@@ -2,7 +2,7 @@
 
 Familiarisation first, then every task K times in the order given (the paper: A, B, C, five
 times each, easiest first), with breaks between the trials as the participant needs them.
-The steps and the file names are those of the headless study (`bullet_therapy.study`)::
+The steps and the file names are those of the headless study (`bullet_therapy.study.run`)::
 
     <out>/sub-<id>/sub-<id>_task-fam_run-1.npz        familiarisation: once, run 1
     <out>/sub-<id>/sub-<id>_task-A_run-1.npz ... sub-<id>_task-C_run-<K>.npz
@@ -19,7 +19,7 @@ step runs again, a file at its name that does not read back is renamed ``<name>.
 journal left there by a trial cut short ``<name>.journal.broken``: nothing is deleted.
 
 In a study folder (``<out>`` or its parent holds ``study.json``) the protocol is the folder's
-one writer: it holds ``<out>/.lock`` (`bullet_therapy.study_lock`) from its creation until
+one writer: it holds ``<out>/.lock`` (`bullet_therapy.storage.study_lock`) from its creation until
 `Protocol.close` (or until it is dropped), and is refused (`BadInput`, one line naming the
 holder) while another live process writes there.
 
@@ -34,14 +34,14 @@ import zlib
 from dataclasses import dataclass
 from pathlib import Path
 
-from bullet_therapy.errors import BadInput
-from bullet_therapy.journal import SUFFIX as JOURNAL_SUFFIX
-from bullet_therapy.journal import journal_in_use
-from bullet_therapy.session_file import SessionFileError, read_session, sanitize_label, session_path
-from bullet_therapy.study import FAMILIARISATION, trial_seed
-from bullet_therapy.study_lock import acquire_for
-from bullet_therapy.study_manifest import set_aside
-from bullet_therapy.trial_end import needs_rerun
+from ..errors import BadInput
+from ..trials.journal import SUFFIX as JOURNAL_SUFFIX
+from ..trials.journal import journal_in_use
+from ..storage.session_file import SessionFileError, read_session, sanitize_label, session_path
+from ..study.run import FAMILIARISATION, trial_seed
+from ..storage.study_lock import acquire_for
+from ..study.manifest import set_aside
+from ..trial_end import needs_rerun
 
 __all__ = ["DEFAULT_TASKS", "DEFAULT_REPETITIONS", "Step", "Protocol", "set_aside"]   # set_aside: study_manifest's
 
@@ -87,7 +87,7 @@ class Protocol:
 
     def __init__(self, participant, out_dir, tasks=DEFAULT_TASKS, repetitions=DEFAULT_REPETITIONS,
                  seed=0):
-        from bullet_therapy.tasks import load_task
+        from ..tasks import load_task
 
         try:
             self.participant = sanitize_label(str(participant).strip(), "participant id")

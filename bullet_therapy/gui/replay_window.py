@@ -2,9 +2,9 @@
 
 The map grows again with its trail, beside the task's reference map, with the input bar and
 the last 10 s of input and reference intensity. Space pauses, + and - change the speed,
-Escape or Ctrl+Q (or closing the window) quit. The science is `bullet_therapy.replay.Replay`.
+Escape or Ctrl+Q (or closing the window) quit. The science is `bullet_therapy.analysis.replay.Replay`.
 With ``--strain-map FILE`` the right-hand view shows, at the operator's choice, the reference
-map, the strain map (normalised) or the combined map (`bullet_therapy.strain_map`).
+map, the strain map (normalised) or the combined map (`bullet_therapy.storage.strain_map`).
 """
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ import time
 import tkinter as tk
 from tkinter import ttk
 
-from bullet_therapy.replay import Replay
-from bullet_therapy.strain_map import SECOND_VIEWS, StrainViews
+from ..analysis.replay import Replay
+from ..storage.strain_map import SECOND_VIEWS, StrainViews
 
 from .map_view import MapView, Trail, View
 from .widgets import InputBar, StripChart
@@ -152,7 +152,7 @@ class ReplayWindow:
 
 def _path_of(session):
     """The waypoints of the recorded reference (where the robot's reference turned)."""
-    from bullet_therapy.analysis import phase_waypoints
+    from ..analysis.analyze import phase_waypoints
 
     return phase_waypoints(session.alpha_ref_deg, float(session.metadata.get("t_s", 0.01)))
 
@@ -160,7 +160,7 @@ def _path_of(session):
 def run(file, speed=1.0, close_at_end=False, strain_map=None):
     """``bullet-therapy replay FILE.npz [--speed X]``; a display that cannot be reached is
     one line (UsageError, exit 2), not a traceback."""
-    from bullet_therapy.errors import UsageError
+    from ..errors import UsageError
 
     # Everything the window will draw is checked before it opens (levels in [0, 1], the grid):
     # a bad file is one line, and no Tk callback ever meets an out-of-range value.

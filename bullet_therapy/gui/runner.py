@@ -1,6 +1,6 @@
 """The real-time driver: paces a `TrialLoop` to the wall clock from Tk's ``after()``.
 
-The session loop (:class:`bullet_therapy.session.TrialLoop`) runs physics at 1 kHz and takes a
+The session loop (:class:`bullet_therapy.trials.loop.TrialLoop`) runs physics at 1 kHz and takes a
 sample every ``t_s``; headless it runs as fast as it can. With a person in the loop it must run
 in *real time*: sample ``k`` belongs to session time ``k * t_s`` and must be taken when the wall
 clock says so. `RealtimeDriver.tick` is called again and again from the Tk thread (one thread:

@@ -40,7 +40,7 @@ def array_digest(value):
 
 def run_trial(options, out):
     """The saved arrays of one headless trial (no audio, seed 0) written under ``out``."""
-    from bullet_therapy.trial import Trial, TrialSpec
+    from bullet_therapy.trials.trial import Trial, TrialSpec
 
     trial = Trial.open(TrialSpec(audio="none", out=str(out), **options), accelerated_audio_note=False)
     try:
