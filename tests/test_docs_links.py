@@ -124,3 +124,35 @@ def test_slug_matches_github():
     assert slug("Speed: start-up, the session loop, analysis") == "speed-start-up-the-session-loop-analysis"
     assert slug("`export` and `import-bids`") == "export-and-import-bids"
     assert slug("snake_case stays") == "snake_case-stays"
+
+
+#: A path the pages name in code, e.g. `bullet_therapy/sim/world.py`, `tests/core/test_shoulder.py`.
+CODE_PATH = re.compile(r"`((?:bullet_therapy|tests|bench|tools|assets|docs)/[\w./-]+)`")
+
+
+def stale_code_paths(files, root=ROOT):
+    """One line per file or folder a page names in a code span that is not in the checkout:
+    after code moves (issue 22) a page pointing at the old place misleads a newcomer."""
+    problems = []
+    for page in files:
+        for line in _prose_lines(page.read_text(encoding="utf-8")):
+            for m in CODE_PATH.finditer(line):
+                path = m.group(1).rstrip("/.")
+                if "*" in path or "<" in path:
+                    continue
+                if not (root / path).exists():
+                    problems.append(f"{page.relative_to(root)}: {path}")
+    return problems
+
+
+def test_every_code_path_named_exists():
+    assert stale_code_paths(pages()) == []
+
+
+def test_a_stale_code_path_is_found(tmp_path):
+    (tmp_path / "bullet_therapy" / "sim").mkdir(parents=True)
+    (tmp_path / "bullet_therapy" / "sim" / "world.py").write_text("")
+    (tmp_path / "docs").mkdir()
+    (tmp_path / "docs" / "a.md").write_text("`bullet_therapy/sim/world.py` and `bullet_therapy/world.py`, "
+                                           "`bullet_therapy/sim/`\n```\n`bullet_therapy/gone.py`\n```\n")
+    assert stale_code_paths([tmp_path / "docs" / "a.md"], root=tmp_path) == ["docs/a.md: bullet_therapy/world.py"]
