@@ -35,6 +35,7 @@ __all__ = [
     "schedule_onsets",
     "beep_waveform",
     "render_track",
+    "check_audio_args",
 ]
 
 TONE_HZ = 1000.0
@@ -175,7 +176,9 @@ def schedule_onsets(t, i_ref) -> np.ndarray:
     return np.asarray(s.onsets, dtype=float)
 
 
-def _check_audio_args(sample_rate, volume) -> tuple[int, float]:
+def check_audio_args(sample_rate, volume) -> tuple[int, float]:
+    """``(int sample_rate, float volume)`` once both are valid (a rate >= 8000 Hz, a volume in
+    [0, 1]), else `ValueError` naming the argument; the audio backends check theirs with it."""
     if int(sample_rate) != sample_rate or sample_rate < 8000:
         raise ValueError(f"sample_rate: expected an integer rate >= 8000 Hz, got {sample_rate!r}")
     volume = float(volume)
@@ -191,7 +194,7 @@ def beep_waveform(sample_rate: int = SAMPLE_RATE, volume: float = 1.0) -> np.nda
     beep, so the first and last samples are 0 and full amplitude is reached ``RAMP_S`` after
     the onset; without them the edges click. Peak amplitude is ``volume * AMPLITUDE``.
     """
-    sample_rate, volume = _check_audio_args(sample_rate, volume)
+    sample_rate, volume = check_audio_args(sample_rate, volume)
     n = int(round(BEEP_S * sample_rate))
     n_ramp = int(round(RAMP_S * sample_rate))
     k = np.arange(n)
@@ -212,7 +215,7 @@ def render_track(onsets, duration_s: float, sample_rate: int = SAMPLE_RATE,
     parts before time 0 are dropped. Overlapping beeps (impossible under the beep law)
     are summed and clipped.
     """
-    sample_rate, volume = _check_audio_args(sample_rate, volume)
+    sample_rate, volume = check_audio_args(sample_rate, volume)
     onsets = np.asarray(onsets, dtype=float).reshape(-1)
     if not np.all(np.isfinite(onsets)):
         raise ValueError("onsets: every onset must be finite")

@@ -585,7 +585,7 @@ def test_missing_portaudio_library_is_explained(monkeypatch):
             raise OSError("PortAudio library not found")
         return real(name, *a)
 
-    monkeypatch.setattr(audio.importlib, "import_module", imp)
+    monkeypatch.setattr(importlib, "import_module", imp)
     with pytest.raises(BadInput, match="PortAudio library not found; fix: sudo apt-get install libportaudio2"):
         open_audio("sounddevice")
 
