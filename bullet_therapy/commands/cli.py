@@ -231,7 +231,7 @@ def _cmd_recover(args):
 
 
 def _cmd_calibrate(args):
-    from ..devices.inputs.serial import run_calibrate_command
+    from .calibrate import run_calibrate_command
     return run_calibrate_command(args.port)
 
 

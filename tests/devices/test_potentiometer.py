@@ -16,10 +16,11 @@ import pytest
 from hypothesis import given, strategies as st
 
 from bullet_therapy.devices.inputs import serial as pm
-from fake_board import FakeBoard
-from bullet_therapy.errors import BadInput
 from bullet_therapy.devices.inputs.serial import (Calibration, LineParser, PotentiometerInput, calibrate,
-                                          load_calibration, resolve_port, run_calibrate_command)
+                                                  load_calibration, resolve_port)
+from bullet_therapy.devices.inputs.serial import port as pm_port
+from bullet_therapy.errors import BadInput
+from fake_board import FakeBoard
 
 
 @pytest.fixture
@@ -34,7 +35,7 @@ def config_dir(tmp_path, monkeypatch):
     """Never touch the user's real calibration file; see no real serial ports."""
     cfg = tmp_path / "config"
     monkeypatch.setenv("BULLET_THERAPY_CONFIG", str(cfg))
-    monkeypatch.setattr(pm, "list_ports", lambda: [])
+    monkeypatch.setattr(pm_port, "list_ports", lambda: [])
     return cfg
 
 
@@ -283,7 +284,7 @@ def test_garbage_on_the_line_is_dropped_and_counted_never_a_crash(board):
         board.value = 250
         board.resume()
         assert wait_value(src, 0.25)
-        assert src._thread.is_alive() and src.healthy
+        assert src._reader.thread.is_alive() and src.healthy
         d = src.lines_dropped
         for reason in ("not_ascii", "overlong", "fields", "not_integer", "adc_range", "t_range"):
             assert d[reason] >= 1, reason
@@ -329,7 +330,7 @@ def test_an_unplugged_port_gives_nan_at_once_and_a_replug_restores(board):
         assert "port error" in events[0][1]
         time.sleep(0.4)                                     # reopening fails meanwhile
         assert math.isnan(src.read(0.0)) and src.poll_events() == []
-        assert "cannot reopen" in (src._port_error or "")
+        assert "cannot reopen" in (src._reader.port_error or "")
         replugged = time.monotonic()
         board.value = 800
         board.replug()
@@ -386,39 +387,15 @@ def test_calibration_refuses_rest_and_full_too_close(board, config_dir):
     assert not (config_dir / "calibration.json").exists()
 
 
-class _Console(io.StringIO):
-    """stderr of the calibrate command; the fake person presses when told to."""
-
-    def __init__(self, board):
-        super().__init__()
-        self.board = board
-
-    def write(self, s):
-        if "PRESS" in s:
-            self.board.value = 30
-        return super().write(s)
-
-
-@pytest.mark.slow
-def test_the_calibrate_command_runs_on_a_timer_without_a_terminal(board, config_dir):
-    board.value = 1000                     # wired the other way round: rest is high
-    out = _Console(board)
-    status = run_calibrate_command(f"serial:{board.path}", stdin=io.StringIO(""), out=out,
-                                   step_wait_s=0.1, collect_s=0.2, settle_s=0.05)
-    assert status == 0
-    assert "stdin is not a terminal" in out.getvalue()
-    assert load_calibration(f"port:{board.path}") == Calibration(1000, 30)
-
-
 def test_a_board_back_under_another_name_is_found_by_its_serial_number(board, monkeypatch):
     with PotentiometerInput(board.path, calibration=(0, 1000)) as src:
         board.value = 300
         assert wait_value(src, 0.3)
-        src.serial_number = "85739313"            # as list_ports would have said at open
+        src._reader.serial_number = "85739313"    # as list_ports would have said at open
         board.unplug()
         os.unlink(board.path)                      # ttyACM0 is gone ...
         board.path = board.path + "1"              # ... and the board is back as ttyACM1
-        monkeypatch.setattr(pm, "list_ports", lambda: [_port(board.path, 0x2341, 0x43, "85739313")])
+        monkeypatch.setattr(pm_port, "list_ports", lambda: [_port(board.path, 0x2341, 0x43, "85739313")])
         board.value = 900
         board.replug()
         assert wait_value(src, 0.9, timeout=3.0)
