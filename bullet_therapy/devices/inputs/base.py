@@ -15,7 +15,10 @@ An input source is any object with
   (``input_fault``, ``input_restored``), which the session loop logs as events;
 - ``close()``.
 
-`InputSource` gives the do-nothing parts; a device overrides what it needs.
+`InputSource` gives the do-nothing parts; a device overrides what it needs. The two simulated
+sources, the interface's simplest implementations, are here too: `SimInput` (``--input sim``,
+the simulated participant) and `PatientInput` (``--patient FILE``). The GUI's keyboard and
+slider are in `buttons`, the potentiometer board in the `serial` package.
 """
 
 from __future__ import annotations

@@ -104,8 +104,8 @@ def _why(exc):
 
 class PortReader:
     """The reader thread of one port: bytes -> `LineParser` -> the newest reading, a short
-    history and counters; nothing else (no calibration, no fault state: that is the caller's,
-    `PotentiometerInput`, so that a backlog never turns into lag).
+    history and counters; nothing else. Only the newest reading is kept, so a backlog never
+    turns into lag; the fault state and the calibration are the caller's (`PotentiometerInput`).
 
     A port that errors or disappears (unplugged), or stays open but silent for
     ``silent_reopen_s``, is closed and reopened with backoff (``backoff_s``, the last value
@@ -152,7 +152,7 @@ class PortReader:
                                        daemon=True)
         self.thread.start()
         if wait_first_s and not self._first.wait(float(wait_first_s)):
-            seen = ", ".join(f"{n} {k}" for k, n in self._parser.dropped.items() if n) or "nothing"
+            seen = ", ".join(f"{n} {k}" for k, n in self.lines_dropped.items() if n) or "nothing"
             err = self._port_error
             self.close()
             raise BadInput(f"{self.name}: no valid `t_ms,adc` line in {float(wait_first_s):g} s "
