@@ -49,7 +49,11 @@ COUNT = r"""
 import collections, hashlib, io, json, sys
 sys.path.insert(0, sys.argv[1])
 import numpy as np
-from bullet_therapy import analysis
+import inspect
+try:
+    from bullet_therapy.analysis.analyze import analyze
+except ImportError:                 # a checkout from before the packages (--baseline)
+    from bullet_therapy.analysis import analyze
 from bullet_therapy.discomfort_map import DiscomfortMap
 calls = collections.Counter()
 build = DiscomfortMap.from_samples.__func__
@@ -61,7 +65,8 @@ def counted(cls, alpha_deg, intensity, resolution_deg=4.0, widths_deg=(60.0, 25.
     calls[h.hexdigest()] += 1
     return build(cls, alpha_deg, intensity, resolution_deg, widths_deg)
 DiscomfortMap.from_samples = classmethod(counted)
-analysis.analyze(sys.argv[2], sys.argv[3], stream=io.StringIO())
+quiet = {"stream": io.StringIO()} if "stream" in inspect.signature(analyze).parameters else {}
+analyze(sys.argv[2], sys.argv[3], **quiet)
 print(json.dumps(sorted(calls.values())))
 """
 

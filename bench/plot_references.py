@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "bench"))
 
-from bullet_therapy.analysis.analyze import _draw_path, _extent, _pyplot  # noqa: E402
+from bullet_therapy.analysis.figures import draw_path, extent, pyplot  # noqa: E402
 from bullet_therapy.discomfort_map import interpolate_layer  # noqa: E402
 from bullet_therapy.tasks import load_task, trilinear  # noqa: E402
 from fit_participant import load_path  # noqa: E402
@@ -30,7 +30,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", default=str(ROOT / "docs" / "img" / "references.png"))
     args = ap.parse_args(argv)
-    plt = _pyplot()
+    plt = pyplot()
     fig, axes = plt.subplots(2, 3, figsize=(13, 7.2), constrained_layout=True,
                              gridspec_kw={"height_ratios": [1.6, 1]})
     for j, name in enumerate("ABC"):
@@ -40,9 +40,9 @@ def main(argv=None):
         layer = interpolate_layer(ref.values, ar, 0.0)
         t, alpha = load_path(name)
         ax = axes[0, j]
-        im = ax.imshow(layer.T, origin="lower", extent=_extent(pe, se), cmap="hot", vmin=0, vmax=1,
+        im = ax.imshow(layer.T, origin="lower", extent=extent(pe, se), cmap="hot", vmin=0, vmax=1,
                        interpolation="bilinear", aspect="auto")
-        _draw_path(ax, task.alpha_ref(t), 0.01)
+        draw_path(ax, task.alpha_ref(t), 0.01)
         ax.set_xlim(-10, 110)
         ax.set_ylim(70, 135)
         peaks = ", ".join(f"{c.intensity:g}" for c in task.clouds)

@@ -14,13 +14,21 @@ import numpy as np
 
 from .discomfort_map import DiscomfortMap
 
-__all__ = ["compensated_intensity", "drawn_intensity", "rebuild_map", "gain_compensation"]
+__all__ = ["compensated_intensity", "drawn_intensity", "rebuild_map", "gain_compensation", "is_derived"]
 
 
 def gain_compensation(metadata):
     """The gain a session's intensity is divided by before drawing (1: none; null in a /1 file)."""
     g = metadata.get("gain_compensation")
     return 1.0 if g is None else float(g)
+
+
+def is_derived(metadata):
+    """A copy made by an analysis (delay- or gain-compensated, or a patient's corrected
+    copy), not a trial: the readers of a study folder (analyze, compare, export --bids) leave
+    such copies out, whatever folder they were written into."""
+    return (float(metadata.get("delay_compensation_s", 0.0) or 0.0) != 0.0
+            or gain_compensation(metadata) != 1.0 or metadata.get("recovery_correction") is not None)
 
 
 def compensated_intensity(t, intensity, delay_s):

@@ -7,7 +7,7 @@ exactly 0 or 1, a NaN press, a state lost where nothing was pressed).
 Each mutated file goes through the three readers a user meets, in this process (the command
 line itself is run in subprocesses by `tools.fuzz`), and each must answer in one
 line: `session_file.read_session` refuses it naming the file and the key (or reads it, for an
-edge case); ``analyze`` (`analysis.run_analyze`) on a folder of it and a good file skips it in
+edge case); ``analyze`` (`commands.analyze.run_analyze`) on a folder of it and a good file skips it in
 one line and analyses the other (exit 0); ``replay`` (`gui.replay_window.run`, without a
 display) refuses it in one line before any window, where a good file gets as far as the window
 (one line: no display) and `replay.Replay` plays it to its end. A refusal where the case
@@ -104,7 +104,7 @@ def _lines(text):
 
 def _analyze(directory, report):
     """``analyze DIRECTORY --out REPORT``: (exit status, stderr lines)."""
-    from bullet_therapy.analysis.analyze import run_analyze
+    from bullet_therapy.commands.analyze import run_analyze
 
     err = io.StringIO()
     with contextlib.redirect_stdout(io.StringIO()):

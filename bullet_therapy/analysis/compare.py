@@ -20,8 +20,9 @@ The core is pure numpy (no I/O):
   the support threshold 0.01, DESIGN.md section 5) as a count, a fraction of the grid and a
   volume in deg^3 (count x the cell's volume); the peak of each and their change.
 
-The shell (`compare_files`, `run_compare`) reads the sessions, refuses maps on different grids
-and sessions of different participants or tasks (one line naming the file: exit 2), including
+The shell (`compare_files`; the command: `bullet_therapy.commands.compare`) reads the
+sessions, refuses maps on different grids and sessions of different participants or tasks (one
+line naming the file: exit 2), including
 those that share the labels but not the person, the task or the arm (a participant against a
 simulated patient, two patients, two task definitions by ``task_sha256``, left against right;
 a folder's sessions of one participant and task are held to the same), orders a
@@ -45,17 +46,20 @@ import csv
 import io
 import json
 import math
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import EXIT_OK, BadInput
+from ..compensation import is_derived
+from ..errors import BadInput
 from ..metrics import SUPPORT_THRESHOLD
+from .figures import write_compare_figure
+from .output import fmt, write_bytes
+from .sessions import trial_label
 
 __all__ = ["DEFAULT_NOISE", "DEFAULT_NOISE_REASON", "difference", "noise_level", "changes",
-           "Changes", "CompareResult", "sessions_of", "last_two", "compare_files", "run_compare"]
+           "Changes", "CompareResult", "sessions_of", "last_two", "compare_files"]
 
 #: Stated noise level when no repeats are at hand. Measured on the real program: 5 headless
 #: trials (``trial --headless --task T --seed 1..5 --audio none``, the simulated participant)
@@ -193,10 +197,6 @@ def changes(a, b, noise, threshold=SUPPORT_THRESHOLD, cell_deg3=1.0, k=K_SPREAD)
 
 # --------------------------------------------------------------------------- the shell
 
-def _label(s):
-    return f"sub-{s.metadata['participant']} task-{s.metadata['task']} run-{s.metadata['run']}"
-
-
 def _day(s):
     return str(s.metadata.get("started_at", ""))[:10]
 
@@ -264,15 +264,10 @@ def _same_person_and_task(first, s):
                        f"{a.get('side')!r}; compare sessions of one arm")
 
 
-def _is_derived(meta):
-    from .analyze import is_derived
-
-    return is_derived(meta)
-
-
-def _folder_sessions(folder, participant=None, task=None, err=None):
+def _folder_sessions(folder, participant=None, task=None, notes=None):
     """Sessions under ``folder`` of one participant and task (trials only, not derived
-    copies); files that are not sessions are named on ``err`` and left out."""
+    copies); files that are not sessions are named in one line each of ``notes`` (a list)
+    and left out."""
     from ..storage.session_file import SessionFileError, read_session
 
     found = []
@@ -282,10 +277,10 @@ def _folder_sessions(folder, participant=None, task=None, err=None):
         try:
             s = read_session(p)
         except SessionFileError as e:
-            if err is not None:
-                print(f"bullet-therapy compare: skipped {e}", file=err)
+            if notes is not None:
+                notes.append(f"bullet-therapy compare: skipped {e}")
             continue
-        if _is_derived(s.metadata):
+        if is_derived(s.metadata):
             continue
         if participant is not None and str(s.metadata["participant"]).lower() != str(participant).lower():
             continue
@@ -340,7 +335,7 @@ def last_two(folder, participant, task):
             s = read_session(p)
         except SessionFileError:
             continue
-        if not _is_derived(s.metadata):
+        if not is_derived(s.metadata):
             sessions.append(s)
     if len(sessions) < 2:
         raise BadInput(f"{folder}: {len(sessions)} saved session(s) of sub-{participant} task-{task}; "
@@ -360,6 +355,7 @@ class CompareResult:
     out: Path
     files: list
     line: str
+    notes: list = field(default_factory=list)    # one line each: files left out (stderr)
 
 
 def _fmt_signed(x, digits=2):
@@ -371,23 +367,27 @@ def _summary(a, b, c, reason_short):
         area = f"area {c.area_change_pct:+.0f} %"
     else:
         area = f"area {c.area_change_cells:+d} cells (none before)"
-    return (f"{_label(a)} -> run-{b.metadata['run']}: peak {_fmt_signed(c.peak_change)}, {area} "
+    return (f"{trial_label(a)} -> run-{b.metadata['run']}: peak {_fmt_signed(c.peak_change)}, {area} "
             f"(rose in {c.n_rose} cells, fell in {c.n_fell}, noise {c.noise:.2f}{reason_short})")
 
 
-def compare_files(paths_or_folder, out=None, participant=None, task=None, stream=None):
+def compare_files(paths_or_folder, out=None, participant=None, task=None, stream=None, notes=None):
     """Read, check, compare and write (module docstring); returns a `CompareResult`.
 
     ``paths_or_folder``: two or more session files (compared in the order given), or one
     folder (its sessions of one participant and task, ``participant`` / ``task`` choose, in
     time order). Raises BadInput (one line naming the file) for anything it cannot compare.
+    A folder's files that are not sessions are named, one line each, in ``notes`` (a list the
+    caller gives, so that it has them even when a refusal is raised; also
+    ``CompareResult.notes``). ``stream`` is not used (it was where those lines went): kept
+    until the GUI's call stops giving it.
     """
     from ..storage.session_file import read_session
 
-    err = stream or sys.stderr
+    notes = [] if notes is None else notes
     items = [paths_or_folder] if isinstance(paths_or_folder, (str, Path)) else list(paths_or_folder)
     if len(items) == 1 and Path(items[0]).is_dir():
-        sessions = _folder_sessions(items[0], participant, task, err)
+        sessions = _folder_sessions(items[0], participant, task, notes)
         folder_mode = True
     else:
         if len(items) < 2:
@@ -419,7 +419,7 @@ def compare_files(paths_or_folder, out=None, participant=None, task=None, stream
     short = "" if reason.startswith("pooled") else ", default"
     files = _write_outputs(out, sessions, pairs, overall, noise, reason)
     line = _summary(a, b, overall, short) + f"; {files[0]}"
-    return CompareResult(sessions, noise, reason, pairs, overall, out, files, line)
+    return CompareResult(sessions, noise, reason, pairs, overall, out, files, line, notes)
 
 
 CSV_COLUMNS = ("a", "b", "participant", "task", "run_a", "run_b", "started_a", "started_b", "noise",
@@ -443,17 +443,15 @@ def _json_safe(x):
 
 
 def _write_outputs(out, sessions, pairs, overall, noise, reason):
-    from .analyze import _atomic_bytes, _fmt
-
     out.mkdir(parents=True, exist_ok=True)
     rows = [_pair_row(sessions, i, j, c) for i, j, c in pairs]
-    files = write_figure(sessions[0], sessions[-1], overall, out)
+    files = write_compare_figure(sessions[0], sessions[-1], overall, out)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(CSV_COLUMNS)
     for r in rows:
-        w.writerow([_fmt(r[k]) for k in CSV_COLUMNS])
-    files.append(_atomic_bytes(out / "compare.csv", buf.getvalue().encode("utf-8")) or out / "compare.csv")
+        w.writerow([fmt(r[k]) for k in CSV_COLUMNS])
+    files.append(write_bytes(out / "compare.csv", buf.getvalue().encode("utf-8")) or out / "compare.csv")
     doc = {"sessions": [str(s.path) for s in sessions],
            "order": "metadata.started_at, then run (a folder); as given (files)",
            "noise": noise, "noise_reason": reason,
@@ -461,52 +459,6 @@ def _write_outputs(out, sessions, pairs, overall, noise, reason):
            "pairs": [{k: _json_safe(v) for k, v in r.items()} for r in rows],
            "overall": {"a": str(sessions[0].path), "b": str(sessions[-1].path),
                        **{k: _json_safe(v) for k, v in overall.as_dict().items()}}}
-    files.append(_atomic_bytes(out / "compare.json", json.dumps(doc, indent=1).encode("utf-8"))
+    files.append(write_bytes(out / "compare.json", json.dumps(doc, indent=1).encode("utf-8"))
                  or out / "compare.json")
     return [Path(f) for f in files]
-
-
-def write_figure(a, b, c, out, stem="compare"):
-    """``compare.png``/``.pdf``: A and B (maximum over AR) and their difference (the signed
-    value of largest size over AR), the rose (red) and fell (blue) cells outlined."""
-    from .analyze import _extent, _pyplot, _save_figure, _view_limits
-
-    plt = _pyplot()
-    pe, se = a.arrays["pe_deg"], a.arrays["se_deg"]
-    ext = _extent(pe, se)
-    d = c.diff
-    idx = np.abs(d).argmax(axis=0)
-    dmax = np.take_along_axis(d, idx[None], axis=0)[0]
-    lim = max(float(np.abs(dmax).max()), c.noise, 1e-6)
-    fig, axes = plt.subplots(1, 3, figsize=(13.5, 4.2), constrained_layout=True)
-    for ax, s in zip(axes[:2], (a, b)):
-        im = ax.imshow(np.nan_to_num(s.arrays["map"]).max(axis=0).T, origin="lower", extent=ext,
-                       cmap="hot", vmin=0, vmax=1, interpolation="nearest", aspect="auto")
-        ax.set_title(f"{_label(s)}\n{s.metadata.get('started_at', '')}", fontsize=9)
-    fig.colorbar(im, ax=axes[1], shrink=0.8, label="discomfort (max over AR)")
-    im = axes[2].imshow(dmax.T, origin="lower", extent=ext, cmap="RdBu_r", vmin=-lim, vmax=lim,
-                        interpolation="nearest", aspect="auto")
-    for mask, colour in ((c.rose.any(axis=0), "darkred"), (c.fell.any(axis=0), "navy")):
-        if mask.any() and not mask.all():
-            axes[2].contour(pe, se, mask.T.astype(float), levels=[0.5], colors=colour, linewidths=1.2)
-    axes[2].set_title(f"B - A (largest over AR); rose {c.n_rose} / fell {c.n_fell} cells\n"
-                      f"beyond +-{c.cut:.3f} (noise {c.noise:.3f})", fontsize=9)
-    fig.colorbar(im, ax=axes[2], shrink=0.8, label="change in discomfort")
-    ma, mb = (np.nan_to_num(s.arrays["map"]).max(axis=0) for s in (a, b))
-    xlim, ylim = _view_limits([ma, mb, np.abs(dmax)], pe, se, [a.arrays["alpha_ref_deg"], b.arrays["alpha_ref_deg"]])
-    for ax in axes:
-        ax.set_xlim(*xlim)
-        ax.set_ylim(*ylim)
-        ax.set_xlabel("PE (deg)")
-        ax.set_ylabel("SE (deg)")
-    paths = _save_figure(fig, out, stem)
-    plt.close(fig)
-    return paths
-
-
-def run_compare(paths_or_folder, out=None, participant=None, task=None, stream=None, stdout=None):
-    """``bullet-therapy compare``: one summary line on stdout, exit status 0; BadInput (exit 2
-    through the command line) for what cannot be compared."""
-    r = compare_files(paths_or_folder, out=out, participant=participant, task=task, stream=stream)
-    print(r.line, file=stdout or sys.stdout)
-    return EXIT_OK

@@ -8,7 +8,6 @@ ran but its file could not be written, 130 / 143 ended by SIGINT / SIGTERM (data
 
 from __future__ import annotations
 
-import os
 import sys
 import traceback
 
@@ -16,7 +15,7 @@ from ..errors import (EXIT_INTERNAL, EXIT_NOT_SAVED, EXIT_OK, EXIT_PROTECTIVE_ST
                      EXIT_SIGINT, EXIT_SIGTERM, EXIT_USAGE, BadInput, NotSaved, UsageError)
 
 from .trial_options import (Parser, add_trial_options, join_negative_values, nonneg_int, positive_float,
-                            positive_int, serial_port, spec_from_args, strain_map_checked)
+                            positive_int, serial_port, spec_from_args)
 
 SUBCOMMANDS = ("gui", "trial", "study", "analyze", "replay", "recover", "calibrate", "export",
                "compare", "import-bids")
@@ -179,55 +178,33 @@ def _cmd_study(args):
 
 
 def _cmd_analyze(args):
-    from ..analysis.analyze import run_analyze
-    return run_analyze(args.dir, args.out, fig4=args.fig4, delay_source=args.delay_source,
-                       strain_map=strain_map_checked(args.strain_map))
+    from . import analyze
+    return analyze.run(args)
 
 
 def _cmd_compare(args):
-    from ..analysis.compare import run_compare
-    items = args.paths[0] if len(args.paths) == 1 else args.paths
-    return run_compare(items, out=args.out, participant=args.participant, task=args.task)
+    from . import compare
+    return compare.run(args)
 
 
 def _cmd_import_bids(args):
-    from ..storage.bids_export import run_import_bids
-    return run_import_bids(args.dir, args.out)
+    from . import import_bids
+    return import_bids.run(args)
 
 
 def _cmd_export(args):
-    if args.bids is not None:
-        from ..storage.bids_export import run_export_bids
-        return run_export_bids(args.file, args.bids)
-    if getattr(args, "opensim", False):
-        from ..storage.opensim import export_opensim
-        print(export_opensim(args.file))
-        return EXIT_OK
-    if getattr(args, "strain_layout", False):
-        from ..storage.strain_map import export_strain_layout
-        return export_strain_layout(args.file)
-    from ..storage.csv_export import run_export
-    return run_export(args.file)
+    from . import export
+    return export.run(args)
 
 
 def _cmd_replay(args):
-
-    from ..storage.session_file import read_session
-
-    read_session(args.file)               # a bad file is one line, before any window opens
-    strain_map_checked(args.strain_map)
-    if not os.environ.get("DISPLAY") and sys.platform.startswith("linux"):
-        raise UsageError("bullet-therapy replay: needs a display (DISPLAY is not set); "
-                         "`bullet-therapy analyze` makes figures without one")
-    from ..gui import replay_window
-
-    return replay_window.run(args.file, speed=args.speed, close_at_end=args.close_at_end,
-                             strain_map=args.strain_map)
+    from . import replay
+    return replay.run(args)
 
 
 def _cmd_recover(args):
-    from ..trials.journal import run_recover_command
-    return run_recover_command(args.path, out=args.out)
+    from . import recover
+    return recover.run(args)
 
 
 def _cmd_calibrate(args):

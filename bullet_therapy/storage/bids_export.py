@@ -35,7 +35,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -43,16 +42,16 @@ import numpy as np
 from .. import __version__
 from .atomic import write_atomic
 from ..beeps import BEEP_S
-from ..errors import EXIT_OK
+from ..compensation import is_derived
 from .session_file import SCHEMA, SCORE_KEYS, read_session
 
 from .bids_layout import (_AXES, _BEH, _MAPS, _STATES, BIDS_VERSION, MAX_BIDS_JSON_BYTES,  # noqa: F401
                           MAX_BIDS_NPY_BYTES, MAX_BIDS_SESSIONS, MAX_BIDS_TSV_BYTES, TRACKSYS, BidsError,
                           _check_labels, _fail, _labels)
-from .bids_import import import_bids, run_import_bids  # noqa: F401 - the reading side, kept apart for size
+from .bids_import import import_bids  # noqa: F401 - the reading side, kept apart for size
 
-__all__ = ["BIDS_VERSION", "TRACKSYS", "BidsError", "export_bids", "import_bids", "run_export_bids",
-           "run_import_bids", "MAX_BIDS_TSV_BYTES", "MAX_BIDS_JSON_BYTES", "MAX_BIDS_NPY_BYTES",
+__all__ = ["BIDS_VERSION", "TRACKSYS", "BidsError", "export_bids", "import_bids",
+           "MAX_BIDS_TSV_BYTES", "MAX_BIDS_JSON_BYTES", "MAX_BIDS_NPY_BYTES",
            "MAX_BIDS_SESSIONS"]
 
 _STATE_TEXT = {
@@ -262,14 +261,12 @@ def export_bids(path, out, skipped=None) -> list:
 
     Every session is read (and checked) before anything is written; a bad one raises
     SessionFileError naming it, two sessions with the same subject, task and run BidsError.
-    In a folder, the copies `analyze` makes (`analysis.is_derived`: delay- or gain-compensated,
+    In a folder, the copies `analyze` makes (`compensation.is_derived`: delay- or gain-compensated,
     corrected; e.g. a report written into the study folder, as the README's tour does) are not
     recordings and are left out, appended to ``skipped`` when given. The dataset is written
     into a hidden folder beside ``out`` and renamed to ``out`` at the end (`_write_dataset`),
     so that a failed export (a full disk) leaves nothing that looks complete.
     """
-    from ..analysis.analyze import is_derived
-
     path, out = Path(path), Path(out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         _fail(out, "--bids", "exists and is not an empty folder; export into a new folder")
@@ -354,12 +351,3 @@ def _write_dataset(files, out):
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-
-
-def run_export_bids(path, out, stream=None):
-    """``bullet-therapy export PATH --bids DIR``: returns the exit status (0)."""
-    skipped = []
-    done = export_bids(path, out, skipped)
-    left = f" ({len(skipped)} cop{'y' if len(skipped) == 1 else 'ies'} made by analyze left out)" if skipped else ""
-    print(f"{out}  BIDS dataset of {len(done)} session(s){left}", file=stream or sys.stdout)
-    return EXIT_OK

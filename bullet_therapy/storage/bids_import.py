@@ -5,8 +5,8 @@ Nothing is taken on trust. Every session is read and checked before the first is
 
 - the TSVs are streamed, line by line into preallocated arrays (a pass counts the lines
   first), so the peak memory is a small multiple of the arrays restored, not of the text
-  (``bench/bench_import_bids.py`` measures it); a file over `PROGRESS_BYTES` shows a
-  progress bar on stderr;
+  (``bench/bench_import_bids.py`` measures it); a file over `PROGRESS_BYTES` shows the
+  progress bar the caller gives (``import_bids(..., progress=)``);
 - the file names (``sub-<id>``, ``task-<T>``, ``run-<k>``) must be what the export would have
   named the session they hold (from its ``SourcePath``, else its metadata), so a renamed file
   is refused;
@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import json
 import re
-import sys
 from pathlib import Path, PurePosixPath
 
 import numpy as np
@@ -29,14 +28,13 @@ import numpy as np
 from . import bids_layout as _bids
 from .bids_layout import (_AXES, _BEH, _MAPS, _NUMBER, _STATES, TRACKSYS, BidsError, _check_labels, _fail,
                           _labels)
-from ..errors import EXIT_OK
 from ..json_input import NumberOutOfBounds, loads_bounded
 from .session_file import (SCHEMA, SCORE_KEYS, SessionFileError, parse_session_name, validate_arrays,
                            validate_metadata, write_session)
 from ..tasks import read_small_bytes, read_small_text
 from .tsv_stream import read_numeric_tsv
 
-__all__ = ["import_bids", "run_import_bids", "PROGRESS_BYTES"]
+__all__ = ["import_bids", "PROGRESS_BYTES"]
 
 #: A TSV at least this large shows a progress bar while it is read.
 PROGRESS_BYTES = 32 << 20
@@ -121,10 +119,10 @@ def _header(path, what):
     return head
 
 
-def _stream(path, what, header, names=None, hint=""):
+def _stream(path, what, header, names=None, hint="", progress=None):
     return read_numeric_tsv(path, what, BidsError, _bids.MAX_BIDS_TSV_BYTES, header=header, names=names,
                             hint=hint, progress_bytes=PROGRESS_BYTES,
-                            progress_label=f"import-bids {path.name}")
+                            progress_label=f"import-bids {path.name}", progress=progress)
 
 
 def _check_name(motion_json, m, rel, meta):
@@ -205,7 +203,7 @@ def _read_map(path_npy: Path, axes_ref):
     return m.astype(np.float64), out
 
 
-def _read_session_bids(root: Path, motion_json: Path):
+def _read_session_bids(root: Path, motion_json: Path, progress=None):
     """(relative path, arrays, metadata) of the session whose motion sidecar is ``motion_json``."""
     side = _read_json(motion_json, "motion sidecar")
     bt = _get(side, "BulletTherapy", motion_json, dict, "an object (written by bullet-therapy export --bids)")
@@ -248,7 +246,7 @@ def _read_session_bids(root: Path, motion_json: Path):
             _fail(ch_path, "name", f"channel {need} missing")
     mo_path = mdir / f"{stem}_motion.tsv"
     _, table = _stream(mo_path, "motion recording", header=False, names=names,
-                       hint=f" (one per channel of {ch_path.name})")
+                       hint=f" (one per channel of {ch_path.name})", progress=progress)
     col = {name: table[:, i] for i, name in enumerate(names)}
     n = len(table)
     _check_clock(col["t"], fs, meta, mo_path, motion_json)
@@ -268,7 +266,7 @@ def _read_session_bids(root: Path, motion_json: Path):
     for c in bhead:
         if c != "t" and c not in _BEH:
             _fail(beh_path, "(header)", f"unknown column {c[:40]!r} (expected t, {', '.join(_BEH)})")
-    _, btable = _stream(beh_path, "button table", header=True)
+    _, btable = _stream(beh_path, "button table", header=True, progress=progress)
     if len(btable) != n:
         _fail(beh_path, "(rows)", f"{len(btable)} samples, but {mo_path.name} has {n}")
     bcol = {c: btable[:, i] for i, c in enumerate(bhead)}
@@ -309,12 +307,14 @@ def _read_session_bids(root: Path, motion_json: Path):
     return rel, arrays, meta
 
 
-def import_bids(directory, out) -> list:
+def import_bids(directory, out, progress=None) -> list:
     """Rebuild the session files of the BIDS dataset ``directory`` (written by `export_bids`)
     under ``out``, each at its original relative path; returns the paths written.
 
     Every session is read and checked before the first is written; an existing file is never
-    overwritten (SessionFileError, exit status 2).
+    overwritten (SessionFileError, exit status 2). ``progress``: None, or a bar's maker
+    ``progress(label, total, unit)`` (`commands.progress.ProgressBar`), shown while a TSV of
+    `PROGRESS_BYTES` or more is read.
     """
     root, out = Path(directory), Path(out)
     if not root.is_dir():
@@ -328,7 +328,7 @@ def import_bids(directory, out) -> list:
         _fail(root, None, f"{len(sidecars):,} sessions; a dataset holds at most {_bids.MAX_BIDS_SESSIONS:,}")
     sessions, seen = [], {}
     for sc in sidecars:
-        rel, arrays, meta = _read_session_bids(root, sc)
+        rel, arrays, meta = _read_session_bids(root, sc, progress)
         if rel in seen:
             _fail(sc, "BulletTherapy.SourcePath", f"{rel} is also the source of {seen[rel]}")
         seen[rel] = sc
@@ -345,10 +345,3 @@ def import_bids(directory, out) -> list:
         except OSError as e:
             _fail(target, None, f"cannot write ({e.strerror or e})")
     return written
-
-
-def run_import_bids(directory, out, stream=None):
-    """``bullet-therapy import-bids DIR --out D``: returns the exit status (0)."""
-    done = import_bids(directory, out)
-    print(f"{out}  {len(done)} session file(s) rebuilt from {directory}", file=stream or sys.stdout)
-    return EXIT_OK

@@ -27,16 +27,14 @@ from __future__ import annotations
 
 import io
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import EXIT_OK
 from .atomic import write_atomic
 from .session_file import read_session
 
-__all__ = ["CSV_COLUMNS", "export_csv", "run_export"]
+__all__ = ["CSV_COLUMNS", "export_csv"]
 
 CSV_COLUMNS = (
     "t_s",
@@ -70,12 +68,3 @@ def export_csv(path, out=None):
     target.parent.mkdir(parents=True, exist_ok=True)
     write_atomic(target, buf.getvalue().encode("utf-8"))
     return target
-
-
-def run_export(file, stream=None):
-    """``bullet-therapy export FILE.npz --csv``: returns the exit status (0); a broken file
-    raises SessionFileError (the CLI prints one line, exit 2)."""
-    target = export_csv(file)
-    s_rows = sum(1 for _ in open(target, encoding="utf-8")) - 1
-    print(f"{target}  {s_rows} samples x {len(CSV_COLUMNS)} columns", file=stream or sys.stdout)
-    return EXIT_OK

@@ -250,22 +250,16 @@ def write_their_layout(path, map_values, our_axes):
     return p
 
 
-def export_strain_layout(session_path, stream=None):
+def export_strain_layout(session_path):
     """``bullet-therapy export FILE.npz --strain-layout``: the session's discomfort map in
-    their layout, written to ``<stem>_strain_layout.npy`` beside it. Returns the exit status
-    (0); a broken session file raises `SessionFileError` (one line, exit 2)."""
-    import sys
-
-    from ..errors import EXIT_OK
+    their layout, written to ``<stem>_strain_layout.npy`` beside it; returns the path
+    written. A broken session file raises `SessionFileError` (one line, exit 2)."""
     from .session_file import read_session
 
     s = read_session(session_path)
     src = Path(session_path)
     target = src.with_name(f"{src.stem}_strain_layout.npy")
-    write_their_layout(target, s.map, (s.ar_deg, s.pe_deg, s.se_deg))
-    print(f"{target}  {THEIR_SHAPE[0]} x {THEIR_SHAPE[1]} x {THEIR_SHAPE[2]} [AR][PE][SE], "
-          "NaN where our grid has no node", file=stream or sys.stdout)
-    return EXIT_OK
+    return write_their_layout(target, s.map, (s.ar_deg, s.pe_deg, s.se_deg))
 
 
 # -- for the windows and the figures -----------------------------------------------------

@@ -243,9 +243,10 @@ def _drop(shared):
 def acquire(root, by, keep_content=False, stream=None):
     """Hold the lock of the study folder ``root`` for ``by`` (e.g. ``"study"``); returns a
     `StudyLock`. Refused (`LockHeld`) when another live process holds it; a free lock whose
-    content names a process that is gone is taken over, said in one line on ``stream``
-    (stderr). ``keep_content``: on release put back what the file said before (``recover``,
-    a short maintenance step, leaves the last writer's trace as it found it)."""
+    content names a process that is gone is taken over, said in one line in the lock's
+    ``note`` (and written to ``stream`` when the caller gives one). ``keep_content``: on
+    release put back what the file said before (``recover``, a short maintenance step,
+    leaves the last writer's trace as it found it)."""
     root = Path(root)
     key = os.path.realpath(root)
     with _GUARD:
@@ -277,8 +278,8 @@ def acquire(root, by, keep_content=False, stream=None):
     except BaseException:
         os.close(fd)
         raise
-    if note and not keep_content:
-        print(note, file=stream or sys.stderr)
+    if note and not keep_content and stream is not None:
+        stream.write(note + "\n")
     shared = {"key": key, "fd": fd, "count": 1, "info": info, "restore": before if keep_content else None}
     with _GUARD:
         _HELD[key] = shared

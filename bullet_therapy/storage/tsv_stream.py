@@ -59,15 +59,16 @@ def _bad_line(path, error, line_no, raw, names, hint):
 
 
 def read_numeric_tsv(path, what, error, limit, header=True, names=None, hint="", progress_bytes=None,
-                     progress_label=None, count=True):
+                     progress_label=None, count=True, progress=None):
     """``(header fields or None, array (n, width) float64)`` of a TSV of numbers.
 
     ``header``: the first line names the columns (then ``names`` defaults to it); without one
     ``names`` gives the columns. ``error``: the exception raised, one line ``"<file>: <field>:
     <what>"``; a file over ``limit`` bytes, or not a regular file, is refused before it is read.
     ``hint`` is added to a wrong field count. A file of ``progress_bytes`` or more shows a
-    `progress.ProgressBar` (on stderr) while it is read. ``count=False``: the header alone,
-    ``(header, None)``.
+    progress bar while it is read: ``progress(progress_label, megabytes, " MB")`` makes it (e.g.
+    `commands.progress.ProgressBar`), with ``update(done)`` and ``close()``; None: none.
+    ``count=False``: the header alone, ``(header, None)``.
     """
     path = Path(path)
     size = check_small_file(path, limit, what, error)
@@ -98,10 +99,8 @@ def read_numeric_tsv(path, what, error, limit, header=True, names=None, hint="",
             return head, out
         line_re = re.compile(_FIELD + (rb"(?:\t" + _FIELD + rb"){%d}" % (width - 1)) + rb"\r?")
         bar = None
-        if progress_bytes is not None and size >= progress_bytes:
-            from ..commands.progress import ProgressBar
-
-            bar = ProgressBar(progress_label or f"reading {path.name}", size / 1e6, " MB")
+        if progress is not None and progress_bytes is not None and size >= progress_bytes:
+            bar = progress(progress_label or f"reading {path.name}", size / 1e6, " MB")
         done_bytes, row, chunk = start, 0, []
         try:
             for raw in f:

@@ -32,7 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import EXIT_NOT_SAVED, EXIT_OK, EXIT_USAGE, BadInput, NotSaved
+from ..errors import BadInput, NotSaved
 from ..storage.session_file import (SessionExistsError, SessionFileError, parse_session_name, read_session,
                            session_path, write_session)
 
@@ -269,42 +269,34 @@ def recover(path, out=None):
     return target
 
 
-def run_recover_command(path, out=None, stream=None):
-    """``bullet-therapy recover PATH [--out DIR]`` (a journal, or a folder searched for
-    journals): prints the path of each session file it assembles; a journal that cannot be
-    assembled is named in one line on stderr and the others go on. Exit status 0 if every
-    journal was assembled, 2 if one was bad (or there was none), 4 if a write failed."""
+def recover_journals(path, out=None):
+    """``bullet-therapy recover PATH [--out DIR]``'s work: every journal at ``path`` (one
+    journal, or a folder searched for them) assembled by `recover`, yielding ``(journal,
+    session file, None)``, or ``(journal, None, error)`` for one that cannot be (a
+    `JournalError`, or `NotSaved` when a write failed), as each is done; the others go on.
+    Raises JournalError when there is no journal at all.
+
+    In a study folder, nothing is unlinked while another live process writes there: the
+    study's lock is held until the last journal is done (with ``out`` the journals are only
+    read: the lock is the one of where the files go)."""
     from ..storage.study_lock import acquire, study_root
 
-    err = stream or sys.stderr
     path = Path(path)
     journals = sorted(path.rglob(f"*{SUFFIX}")) if path.is_dir() else [path]
     if not journals:
         raise JournalError(f"{path}: no journal (*{SUFFIX}) to recover")
-    # In a study folder, nothing is unlinked while another live process writes there (with
-    # --out the journals are only read: the lock is the one of where the files go).
     locks = {}
     try:
         for where in ([Path(out)] if out is not None else [j.parent for j in journals]):
             root = study_root(where)
             if root is not None and root not in locks:
                 # the last writer's trace is put back: the next study says it took over
-                locks[root] = acquire(root, "recover", keep_content=True, stream=err)
-        return _recover_all(journals, out, err)
+                locks[root] = acquire(root, "recover", keep_content=True)
+        for j in journals:
+            try:
+                yield j, recover(j, out), None
+            except (JournalError, NotSaved) as e:
+                yield j, None, e
     finally:
         for lock in locks.values():
             lock.release()
-
-
-def _recover_all(journals, out, err):
-    status = EXIT_OK
-    for j in journals:
-        try:
-            print(recover(j, out))
-        except JournalError as e:
-            print(f"bullet-therapy recover: {e}", file=err)
-            status = max(status, EXIT_USAGE)
-        except NotSaved as e:
-            print(str(e), file=err)
-            status = EXIT_NOT_SAVED
-    return status

@@ -4,7 +4,6 @@ session files written with session_file: known delays, known scores, broken file
 import collections
 import csv
 import hashlib
-import io
 import os
 import shutil
 from pathlib import Path
@@ -12,10 +11,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bullet_therapy.analysis.analyze import (TABLE1_COLUMNS, analyze, compensate, compensated_intensity,
-                                     phase_waypoints, rebuild_map, run_analyze)
+from bullet_therapy.analysis.analyze import analyze
+from bullet_therapy.analysis.table import TABLE1_COLUMNS
+from bullet_therapy.analysis.compensate import compensate
+from bullet_therapy.analysis.figures import phase_waypoints
+from bullet_therapy.commands.analyze import run_analyze
+from bullet_therapy.commands.export import export_csv as run_export
+from bullet_therapy.compensation import compensated_intensity, rebuild_map
 from bullet_therapy.discomfort_map import DiscomfortMap
-from bullet_therapy.storage.csv_export import CSV_COLUMNS, export_csv, run_export
+from bullet_therapy.storage.csv_export import CSV_COLUMNS, export_csv
 from bullet_therapy.metrics import intensity_score, map_score, mean_std, response_delay
 from bullet_therapy.storage.session_file import (SessionFileError, empty_arrays, example_metadata,
                                          read_session, write_session)
@@ -184,7 +188,7 @@ def test_table1_is_the_mean_of_the_files_own_scores(synthetic_study, tmp_path, c
 
 @pytest.mark.slow
 def test_table1_columns_follow_design_section_5_and_locations_see_the_delay(synthetic_study, tmp_path):
-    from bullet_therapy.analysis.analyze import TABLE1_READINGS
+    from bullet_therapy.analysis.table import TABLE1_READINGS
 
     out = tmp_path / "report"
     analyze(synthetic_study, out)
@@ -325,9 +329,8 @@ def test_a_symlink_or_a_byte_identical_copy_is_not_another_trial(synthetic_study
     os.symlink(original.name, link)                  # relative, like `ln -s`
     fam_link = root / "sub-02" / "zz_fam.npz"        # a duplicate without a reference too
     os.symlink(root / "sub-02" / "sub-02_task-fam_run-1.npz", fam_link)
-    stream = io.StringIO()
-    report = analyze(root, tmp_path / "report", stream=stream)
-    lines = stream.getvalue().strip().splitlines()
+    report = analyze(root, tmp_path / "report")
+    lines = report.notes
     assert len(lines) == 3 and all("duplicate" in line for line in lines)
     assert lines[0] == ("analyze: skipped sub-01/sub-01_task-A_run-9.npz: a duplicate of "
                         "sub-01/sub-01_task-A_run-1.npz")
@@ -356,15 +359,13 @@ def test_a_content_identical_copy_is_not_another_trial(synthetic_study, tmp_path
     copy = write_session(root / "sub-02" / "sub-02_task-B_run-7.npz", s.arrays,
                          dict(reversed(list(s.metadata.items()))))
     assert copy.read_bytes() != original.read_bytes()
-    stream = io.StringIO()
-    report = analyze(root, tmp_path / "report", stream=stream)
-    assert stream.getvalue() == ("analyze: skipped sub-02/sub-02_task-B_run-7.npz: a duplicate of "
-                                 "sub-02/sub-02_task-B_run-2.npz\n")
+    report = analyze(root, tmp_path / "report")
+    assert report.notes == ["analyze: skipped sub-02/sub-02_task-B_run-7.npz: a duplicate of "
+                            "sub-02/sub-02_task-B_run-2.npz"]
     assert report.duplicates == [(copy, original)] and len(report.trials) == 8
     # one changed value (the seed) is another trial
     other = write_session(root / "sub-02" / "sub-02_task-B_run-8.npz", s.arrays, {**s.metadata, "seed": 99})
-    stream = io.StringIO()
-    report = analyze(root, tmp_path / "report2", stream=stream)
+    report = analyze(root, tmp_path / "report2")
     assert len(report.duplicates) == 1 and len(report.trials) == 9
     assert any(r.path == other for r in report.trials)
     assert {r["task"]: r["n_trials"] for r in read_csv(tmp_path / "report2" / "table1.csv")} == {"A": "4", "B": "5"}
@@ -381,10 +382,9 @@ def test_a_custom_task_with_a_taken_label_is_its_own_row(tmp_path):
         write_trial(root, pid, "A", 5, task_sha256=custom, delay_s=d + 1.0, noise=0.01)
         write_trial(root, pid, "B", 1, task_sha256=sha_b, delay_s=d, noise=0.01)
     write_trial(root, "01", "B", 2, delay_s=0.6, noise=0.01)            # an older file: no hash
-    stream = io.StringIO()
     out = tmp_path / "report"
-    report = analyze(root, out, stream=stream)
-    assert stream.getvalue().splitlines() == [
+    report = analyze(root, out)
+    assert report.notes == [
         "analyze: task A: 2 different task definitions (task_sha256): reported as rows A, A@ffffffff",
         "analyze: task B: 2 different task definitions (task_sha256): reported as rows B, B@nohash"]
     assert report.splits == [("A", ["A", "A@ffffffff"]), ("B", ["B", "B@nohash"])]

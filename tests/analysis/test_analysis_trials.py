@@ -11,7 +11,7 @@ import time
 import numpy as np
 import pytest
 
-from bullet_therapy.analysis.analyze import run_analyze
+from bullet_therapy.commands.analyze import run_analyze
 from bullet_therapy.commands.app import run_trial
 from bullet_therapy.storage.session_file import (ARRAYS_ADDED_IN_2, METADATA_ADDED_IN_2, OLD_SCHEMAS, read_session,
                                          write_session)

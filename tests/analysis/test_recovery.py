@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from bullet_therapy.analysis.analyze import RECOVERY_COLUMNS, analyze
+from bullet_therapy.analysis.analyze import analyze
+from bullet_therapy.analysis.patients import RECOVERY_COLUMNS
 from bullet_therapy.compensation import rebuild_map
 from bullet_therapy.discomfort_map import DiscomfortMap
 from bullet_therapy.errors import UsageError

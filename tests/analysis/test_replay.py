@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from bullet_therapy.analysis.analyze import compensate
+from bullet_therapy.analysis.compensate import compensate
 from bullet_therapy.commands.app import run_trial
 from bullet_therapy.trials.trial import TrialSpec
 from bullet_therapy.analysis.replay import Replay

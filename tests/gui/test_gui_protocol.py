@@ -9,7 +9,6 @@ break state lands in ``screenshots/`` (git-ignored) for a person to look at.
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import pytest
@@ -213,7 +212,7 @@ def test_whole_protocol_with_breaks_then_resume_after_reopening(xdisplay, tmp_pa
     assert all(m["input"] == "sim" and m["side"] == "left" for m in meta)
 
     # `bullet-therapy analyze <out>` reads the GUI's study like a simulated one
-    report = analyze(out, tmp_path / "report", stream=open(os.devnull, "w"))
+    report = analyze(out, tmp_path / "report")
     assert report.n_valid == 5 and not report.skipped
     assert sorted((t.task, t.run) for t in report.trials) == [("down", 1), ("down", 2), ("up", 1), ("up", 2)]
 

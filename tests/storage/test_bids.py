@@ -285,7 +285,9 @@ def test_a_big_motion_table_is_streamed_with_a_progress_bar(study, tmp_path, mon
 
     monkeypatch.setattr(bids_import, "PROGRESS_BYTES", 1)
     monkeypatch.setattr(tsv_stream, "CHUNK_LINES", 16)          # the tiny trial's rows in many chunks
-    back = import_bids(study[2], tmp_path / "back")
+    from bullet_therapy.commands.progress import ProgressBar
+
+    back = import_bids(study[2], tmp_path / "back", progress=ProgressBar)
     assert "import-bids sub-01_task-tiny_tracksys-robot_run-1_motion.tsv" in capsys.readouterr().err
     for p in back:
         assert_same_session(read_session(study[1] / p.relative_to(tmp_path / "back")), read_session(p))

@@ -60,7 +60,10 @@ def test_limits_and_the_progress_bar(tmp_path, capsys):
         read_numeric_tsv(p, "table", BadInput, 100)
     with pytest.raises(BadInput, match="is a folder"):
         _read(tmp_path)
-    _, got = read_numeric_tsv(p, "table", BadInput, 1 << 30, progress_bytes=1, progress_label="reading t")
+    from bullet_therapy.commands.progress import ProgressBar
+
+    _, got = read_numeric_tsv(p, "table", BadInput, 1 << 30, progress_bytes=1, progress_label="reading t",
+                              progress=ProgressBar)
     assert np.array_equal(got[:, 0], np.arange(5000) * 0.01)
     err = capsys.readouterr().err
     assert "reading t" in err and "100%" in err

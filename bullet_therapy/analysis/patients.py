@@ -1,0 +1,191 @@
+"""Simulated patients' trials (metadata ``patient``), reported apart from Table I (DESIGN.md
+section 5; core: `bullet_therapy.recovery`): per raw trial the waterfall raw, + delay, + gain
+(the patient's familiarisation delay and gain), + GH calibration (the calibrated twin: same
+patient and seed, ``--calibrate-shoulder``), all together, and the floor, every error over the
+RAW trial's region; the corrected copies under ``recovery/<step>/``. Written out by
+`analysis.report.recovery_md` and `analysis.figures.write_recovery_figure`."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..compensation import compensated_intensity, drawn_intensity
+from ..metrics import location_shifts, mean_std, recovery_error, recovery_region
+from ..recovery import STEPS, pair_twins, twin_key, waterfall
+from ..storage.session_file import write_session
+from .compensate import NO_MEMO, compensate
+from .sessions import relative_name, task_rows
+
+__all__ = ["RECOVERY_COLUMNS", "RECOVERY_TABLE_COLUMNS", "is_patient", "analyze_recovery"]
+
+
+#: ``recovery.csv``: one row per raw patient trial (DESIGN.md section 5); every error is over
+#: the raw trial's region. ``<step>``: the recovery error after that correction alone (``all``:
+#: the calibrated twin with delay and gain), NaN where it could not be made.
+RECOVERY_COLUMNS = ("file", "participant", "patient", "task", "run", "seed", "region_cells", "floor", "raw",
+                    "delay", "gain", "gh", "all", "delay_gain", "over_corrected", "fam_delay_s", "fam_gain",
+                    "true_delay_s", "true_gain", "gh_offset_mm", "twin_file", "twin_calibrated",
+                    "twin_residual_mm", "location_error_deg", "location_error_delay_deg",
+                    "n_crossings", "n_missed")
+#: ``recovery_tasks.csv``, one row per task: `recovery.waterfall`'s columns.
+RECOVERY_TABLE_COLUMNS = ("task", "n", "raw", "floor") + tuple(
+    f"{step}{k}" for step in STEPS for k in ("", "_share", "_verdict", "_n", "_n_over")) + (
+    "target", "location_error_deg_mean", "location_error_delay_deg_mean")
+
+
+
+def is_patient(s):
+    return isinstance(s.metadata.get("patient"), dict)
+
+
+def is_twin(meta):
+    """A calibrated twin: calibrated before its task (``gh_calibration``), or planned as one
+    by a study (so that it is one even before the calibration is wired in)."""
+    study = meta.get("study") if isinstance(meta.get("study"), dict) else {}
+    return meta.get("gh_calibration") is not None or bool(study.get("calibrated_twin"))
+
+
+def _patient_fam_info(sessions):
+    """(participant, patient name) -> (delay_s, gain) from the patient's (first)
+    familiarisation: the only source of the corrections, never the latent field."""
+    info = {}
+    for s in sorted(sessions, key=lambda s: (str(s.metadata.get("participant")), s.metadata.get("run", 0))):
+        fam = s.metadata.get("familiarisation")
+        key = (str(s.metadata.get("participant")), s.metadata["patient"].get("name"))
+        if isinstance(fam, dict) and key not in info:
+            d, g = fam.get("delay_s"), fam.get("gain")
+            info[key] = (float(d) if isinstance(d, (int, float)) else math.nan,
+                         float(g) if isinstance(g, (int, float)) else math.nan)
+    return info
+
+
+
+def _grid(s):
+    meta = s.metadata
+    ar = s.ar_deg
+    return (float(meta.get("resolution_deg", ar[1] - ar[0] if len(ar) > 1 else 4.0)),
+            tuple(meta.get("widths_deg", (60.0, 25.0, 25.0))), float(meta.get("support_threshold", 0.01)))
+
+
+def _plain_or_none(x):
+    return float(x) if isinstance(x, (int, float)) and math.isfinite(x) else None
+
+
+def _recovery_copy(src, delay_s, gain, region, true_map, floor, raw_rel, twin_rel, target, memo=None):
+    """``src`` (the raw trial or its twin) with the familiarisation delay and/or gain removed
+    (`compensate`), its metadata's ``recovery`` re-scored over the RAW trial's ``region`` and
+    the corrections recorded (``recovery_correction``), written as a full session file at
+    ``target``; returns the corrected map."""
+    arrays, metadata = compensate(src, delay_s, "familiarisation", gain=gain, memo=memo)
+    error = recovery_error(arrays["map"], true_map, region)
+    loc = location_shifts(arrays["alpha_hat_deg"], arrays["felt_intensity"], drawn_intensity(arrays, metadata))
+    metadata["recovery"] = {"error": _plain_or_none(error), "floor": _plain_or_none(floor),
+                            "region_cells": int(np.count_nonzero(region)), "region_of": raw_rel,
+                            "location_error_deg": _plain_or_none(loc["location_error_deg"])}
+    metadata["recovery_correction"] = {"delay_s": float(delay_s), "delay_source": "familiarisation",
+                                       "gain": float(gain), "gain_source": "familiarisation",
+                                       "gh_calibration_twin": twin_rel, "scored_over": raw_rel}
+    target.parent.mkdir(parents=True, exist_ok=True)
+    write_session(target, arrays, metadata, overwrite=True)
+    return arrays["map"]
+
+
+def _recovery_trial(s, twin, fam, directory, out, memo=None):
+    """One raw patient trial's waterfall (a `RECOVERY_COLUMNS` row) and the maps the figure
+    shows; the corrected copies go under ``out/recovery/<step>/``."""
+    meta = s.metadata
+    patient = meta["patient"]
+    res, widths, threshold = _grid(s)
+    # The region is the raw trial's, and stays so for every copy: the twin moves the arm
+    # along another true path, but it is judged on where the raw trial's ideal map lies.
+    region, ideal = (memo or NO_MEMO)(recovery_region, s.alpha_true_deg, s.felt_intensity, res, widths,
+                                       threshold)
+    true_map = s.true_discomfort_map
+    rel = relative_name(s, directory)
+    pid = str(meta.get("participant"))
+    d, g = fam.get((pid, patient.get("name")), (math.nan, math.nan))
+    has_d, has_g = math.isfinite(d), math.isfinite(g) and g > 0
+    floor = recovery_error(ideal, true_map, region)
+    resp = patient.get("response") or {}
+    off = meta.get("gh_offset_mm") or patient.get("gh_offset_mm")
+    row = {c: math.nan for c in RECOVERY_COLUMNS}
+    row.update(file=rel, participant=pid, patient=str(patient.get("name")), task=str(meta.get("task")),
+               run=int(meta.get("run", 0)), seed=meta.get("seed"), region_cells=int(np.count_nonzero(region)),
+               floor=floor, raw=recovery_error(s.map, true_map, region), fam_delay_s=d, fam_gain=g,
+               true_delay_s=resp.get("delay_s", math.nan), true_gain=resp.get("gain", math.nan),
+               gh_offset_mm=float(np.linalg.norm(off)) if off else math.nan, twin_file="",
+               twin_calibrated="", twin_residual_mm=math.nan)
+    maps = {"true": true_map, "ideal": ideal, "raw": s.map}
+    twin_rel = relative_name(twin, directory) if twin is not None else None
+
+    def copy(step, src, delay, gain):
+        target = out / "recovery" / step / relative_name(src, directory)
+        m = _recovery_copy(src, delay, gain, region, true_map, floor, rel, twin_rel if src is twin else None,
+                           target, memo)
+        row[step] = recovery_error(m, true_map, region)
+        maps[step] = m
+
+    if has_d:
+        copy("delay", s, d, 1.0)
+    if has_g:
+        copy("gain", s, 0.0, g)
+    if has_d and has_g:
+        copy("delay_gain", s, d, g)
+    if twin is not None:
+        cal = twin.metadata.get("gh_calibration")
+        row.update(twin_file=twin_rel, twin_calibrated="yes" if cal is not None else "no",
+                   twin_residual_mm=(cal or {}).get("residual_mm", math.nan))
+        row["gh"] = recovery_error(twin.map, true_map, region)
+        maps["gh"] = twin.map
+        if has_d and has_g:
+            copy("all", twin, d, g)
+    row["over_corrected"] = ";".join(k for k in STEPS if row[k] < floor)
+    loc = location_shifts(s.alpha_hat_deg, s.felt_intensity, s.intensity)
+    row.update(location_error_deg=loc["location_error_deg"], n_crossings=loc["n_crossings"],
+               n_missed=loc["n_missed"])
+    if has_d:
+        row["location_error_delay_deg"] = location_shifts(
+            s.alpha_hat_deg, s.felt_intensity, compensated_intensity(s.t, s.intensity, d))["location_error_deg"]
+    return row, maps, region
+
+
+def analyze_recovery(sessions, directory, out, memo=None, progress=None):
+    """The simulated patients' part of `analyze` (DESIGN.md section 5; module `recovery`).
+
+    ``sessions``: the patient trials read (familiarisations, raw trials, calibrated twins).
+    Each raw trial is paired with its twin (`recovery.pair_twins`), corrected with its
+    patient's familiarisation delay and gain, and every error is taken over the raw trial's
+    region. Returns ``(per-trial rows, per-task waterfall rows, unpaired twins, figure
+    input)``; writes the corrected copies under ``out/recovery/``. ``memo``: the run's
+    `MapMemo`. ``progress``: None, or a bar's maker ``progress(label, total, unit)`` whose bar
+    has ``update(done)`` and ``close()`` (`commands.progress.ProgressBar`)."""
+    fam = _patient_fam_info([s for s in sessions if s.metadata.get("familiarisation")])
+    trials = [s for s in sessions if not s.metadata.get("familiarisation")
+              and np.any(np.isfinite(s.true_discomfort_map))]
+    by_id = {str(s.path): s for s in trials}
+    pairs, unpaired = pair_twins([{"id": str(s.path), "key": twin_key(s.metadata), "twin": is_twin(s.metadata),
+                                   "order": (int(s.metadata.get("run", 0)), str(s.path))} for s in trials])
+    raw = [by_id[i] for i in pairs]
+    groups, _ = task_rows(raw)
+    rows, shown = [], None
+    bar = progress("analyze: patients", len(raw), " trials") if progress is not None else None
+    for name, group in groups.items():
+        for s in sorted(group, key=lambda s: str(s.path)):
+            twin = by_id.get(pairs[str(s.path)])
+            row, maps, region = _recovery_trial(s, twin, fam, directory, out, memo)
+            row["task"] = name
+            rows.append(row)
+            if shown is None:
+                shown = (s, maps, region, row)
+            if bar is not None:
+                bar.update(len(rows))
+    if bar is not None:
+        bar.close()
+    table = waterfall(rows)
+    for t in table:
+        mine = [r for r in rows if r["task"] == t["task"]]
+        for key in ("location_error_deg", "location_error_delay_deg"):
+            t[f"{key}_mean"] = mean_std([r[key] for r in mine])[0]
+    return rows, table, [by_id[i] for i in unpaired], shown
