@@ -7,7 +7,7 @@ a symbolic link to a file already read, or a copy with the same arrays and metad
 writes, under ``REPORT``:
 
 - ``table1.csv``, ``table1.md``: per task (label and definition, ``task_sha256``: a label
-  with several definitions gives several rows, ``A``, ``A@1a2b3c4d``, `task_rows`), the
+  with several definitions gives several rows, ``A``, ``A@1a2b3c4d``, `sessions.task_rows`), the
   mean and sample standard deviation (ddof = 1, `metrics.mean_std`) of the trials' *stored*
   intensity and map scores (paper Table I), the
   mean response delay, the same statistics for the delay-compensated copies, then (DESIGN.md
@@ -33,7 +33,7 @@ writes, under ``REPORT``:
   over time, the input i(t), PE and SE over time);
 - ``report.md``: the table, what compensation and gain correction did, what was skipped;
 - simulated patients' trials (metadata ``patient``) never enter Table I's rows: they are
-  reported apart (`analyze_recovery`, DESIGN.md section 5) in ``recovery.md``,
+  reported apart (`patients.analyze_recovery`, DESIGN.md section 5) in ``recovery.md``,
   ``recovery.csv`` (per raw trial), ``recovery_tasks.csv`` and a section of ``report.md``: per
   task the waterfall raw, + delay, + gain (the patient's familiarisation delay and gain), +
   GH calibration (the calibrated twin: same patient and seed, ``--calibrate-shoulder``), all
@@ -51,6 +51,13 @@ Gain correction: the familiarisation trial measures how much a participant press
 heard level (``gain``, `metrics.familiarisation_summary`); dividing the shifted input by it
 (clipped to 1) removes the systematic underestimation too (``gain_compensation``, DESIGN.md
 section 3).
+
+Where each part is: `analyze` (here) reads the folder and calls, in order, `sessions` (finding,
+de-duplicating, grouping into Table I's rows), `results.analyse_trial` (one trial's scores and
+its compensated copies, `compensate`), `table` (Table I, ``delays.csv``; which trials a row
+counts: `table_trials`), `figures` (every figure), `patients` (the simulated patients' waterfall)
+and `report` (``report.md``, ``recovery.md``); `output` writes the files. The command's lines
+and exit status: `bullet_therapy.commands.analyze`.
 """
 
 
@@ -143,7 +150,7 @@ def analyze(directory, out, fig4=None, delay_source="fam", strain_map=None, prog
     out.mkdir(parents=True, exist_ok=True)
 
     # A simulated patient answers their own latent field, not the task's reference: their
-    # trials never enter Table I's rows (reported apart, `analyze_recovery`).
+    # trials never enter Table I's rows (reported apart, `patients.analyze_recovery`).
     patients = [s for s in sessions if is_patient(s)]
     report.patients = [s.path for s in patients]
     sessions = [s for s in sessions if not is_patient(s)]
