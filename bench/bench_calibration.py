@@ -43,7 +43,8 @@ from bullet_therapy.gh_calibration import (CalibrationError, check_calibration, 
 from bullet_therapy.devices.inputs.base import SimInput  # noqa: E402
 from bullet_therapy.commands.progress import ProgressBar  # noqa: E402
 from bullet_therapy.reachability import UnreachableError  # noqa: E402
-from bullet_therapy.trials.loop import SessionConfig, TrialLoop  # noqa: E402
+from bullet_therapy.trials.loop import TrialLoop  # noqa: E402
+from bullet_therapy.trials.spec import TrialSpec, session_config  # noqa: E402
 from bullet_therapy.shoulder import BraceTie, UPPER_ARM_M, asl_to_shoulder_frame  # noqa: E402
 from bullet_therapy.tasks import load_task  # noqa: E402
 from bullet_therapy.sim.world import HumanArm, TherapyWorld, p  # noqa: E402
@@ -98,7 +99,7 @@ def cases(seed, quick=False):
 def run_task(w, name, side):
     """RMS [AR, PE, SE] (deg) of the estimate along one task through the session loop, or None
     when the robot's reachability check refuses it."""
-    loop = TrialLoop(load_task(name), w, SimInput(), SessionConfig(side=side))
+    loop = TrialLoop(load_task(name), w, SimInput(), session_config(TrialSpec(side=side), load_task(name), None))
     try:
         loop.begin()
     except UnreachableError:

@@ -19,7 +19,8 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bullet_therapy.devices.inputs.base import SimInput  # noqa: E402
-from bullet_therapy.trials.loop import SessionConfig, TrialLoop  # noqa: E402
+from bullet_therapy.trials.loop import TrialLoop  # noqa: E402
+from bullet_therapy.trials.spec import TrialSpec, session_config  # noqa: E402
 from bullet_therapy.tasks import load_task  # noqa: E402
 from bullet_therapy.trials.trial import JournalRecorder  # noqa: E402
 from bullet_therapy.sim.world import TherapyWorld  # noqa: E402
@@ -39,7 +40,8 @@ def main(argv=None):
     seconds = a.hours * 3600
     with tempfile.TemporaryDirectory() as out:
         world = TherapyWorld(side="left")
-        loop = TrialLoop(load_task("free"), world, SimInput(), SessionConfig(mode="compliant", duration_s=seconds),
+        task = load_task("free")
+        loop = TrialLoop(task, world, SimInput(), session_config(TrialSpec(duration_s=seconds), task, None),
                          recorder=JournalRecorder(out))
         loop.begin()
         print(f"{'sim time':>10s} {'wall':>8s} {'RSS MB':>8s} {'log MB':>8s} {'journal MB':>11s}")

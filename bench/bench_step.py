@@ -23,7 +23,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bullet_therapy.devices.inputs.base import SimInput  # noqa: E402
-from bullet_therapy.trials.loop import SessionConfig, TrialLoop  # noqa: E402
+from bullet_therapy.trials.loop import TrialLoop  # noqa: E402
+from bullet_therapy.trials.spec import TrialSpec, session_config  # noqa: E402
 from bullet_therapy.tasks import Task, load_task  # noqa: E402
 from bullet_therapy.sim.world import DT, HumanArm, TherapyWorld, p  # noqa: E402
 
@@ -137,7 +138,8 @@ def tasks():
     for name in "ABC":
         for side in ("left", "right"):
             w = TherapyWorld(side=side)
-            loop = TrialLoop(load_task(name), w, SimInput(), SessionConfig(side=side))
+            task = load_task(name)
+            loop = TrialLoop(task, w, SimInput(), session_config(TrialSpec(side=side), task, None))
             loop.begin()
             t0 = time.perf_counter()
             loop.run()

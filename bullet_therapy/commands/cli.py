@@ -171,11 +171,12 @@ def _cmd_trial(args):
 
 
 def _cmd_study(args):
-    from ..study.run import StudySpec, run_study
-    return run_study(StudySpec(participants=args.participants, repetitions=args.repetitions,
-                               out=args.out, tasks=args.tasks, seed=args.seed, audio=args.audio,
-                               side=args.side, jobs=args.jobs, patients=args.patients,
-                               calibrate_shoulder=args.calibrate_shoulder, redo=args.redo))
+    from ..study.spec import StudySpec
+    from .study import study_command
+    return study_command(StudySpec(participants=args.participants, repetitions=args.repetitions,
+                                   out=args.out, tasks=args.tasks, seed=args.seed, audio=args.audio,
+                                   side=args.side, jobs=args.jobs, patients=args.patients,
+                                   calibrate_shoulder=args.calibrate_shoulder, redo=args.redo))
 
 
 def _cmd_analyze(args):

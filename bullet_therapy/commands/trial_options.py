@@ -1,6 +1,11 @@
 """The trial options every trial-running command shares (``gui``, ``trial``, ``study``), their
 argparse types, and `spec_from_args`: the one place a parsed command line becomes a
-`TrialSpec`."""
+`TrialSpec` (and a `SpecError`, which names a `TrialSpec` field, the line naming the flag).
+
+Adding a trial option: a `TrialSpec` field (`bullet_therapy.trials.spec`) and its
+``add_argument`` here; an option whose ``dest`` is not the field's name is listed in
+`_FIELD_OF_DEST`.
+"""
 
 from __future__ import annotations
 
@@ -95,97 +100,118 @@ def serial_port(text):
 
 
 def add_trial_options(p):
+    """The trial options, added to parser ``p``; returns their argparse actions."""
     g = p.add_argument_group("trial options")
-    g.add_argument("--task", default="A",
-                   help="A, B, C (the paper's tasks, easiest to hardest), free (no reference: the "
-                        "compliant functionality test), fam (familiarisation: learn the beep rate, "
-                        "measure gain and delay), or the path of a task JSON file (format in the "
-                        "docs/formats.md). Default: A")
-    g.add_argument("--input", default="sim", type=_input_source, metavar="SOURCE",
-                   help="the participant's button: keyboard, slider (on-screen), sim (the simulated "
-                        "participant), or serial:PORT / serial:auto (a potentiometer board). Default: sim")
-    g.add_argument("--audio", default="auto", choices=("auto", "simpleaudio", "sounddevice", "wav", "none"),
-                   help="how the discomfort-emulating beeps are played: auto picks the best that works; "
-                        "wav writes <stem>.wav beside the session file; none only logs the schedule. Default: auto")
-    g.add_argument("--side", default="left", choices=("left", "right"),
-                   help="the treated arm (the paper used the left). Default: left")
-    g.add_argument("--participant", default="01", metavar="ID",
-                   help="participant id, used in the file name sub-<ID>_... Default: 01")
-    g.add_argument("--run", type=positive_int, default=None, metavar="K",
-                   help="run number in the file name; default: the next free one (never overwrites)")
-    g.add_argument("--seed", type=nonneg_int, default=0, metavar="N",
-                   help="seed of the simulated participant and the simulation. Default: 0")
-    g.add_argument("--duration", type=positive_float, default=None, metavar="S",
-                   help="trial length in seconds for free mode (tasks run their own path). Default: the path's length")
-    g.add_argument("--t-s", type=positive_float, default=0.01, metavar="S", dest="t_s",
-                   help="sampling time of the map and the log, s. Default: 0.01")
-    g.add_argument("--realtime", action="store_true",
-                   help="pace a headless trial to the wall clock (implied by a real input device)")
-    g.add_argument("--pybullet-gui", action="store_true",
-                   help="open PyBullet's own 3-D window, paced to real time (needs an X display with GLX "
-                        "and a 24-bit visual)")
-    g.add_argument("--pybullet-panels", action="store_true",
-                   help="with --pybullet-gui: show the window's own side panels too")
-    g.add_argument("--renderer", default="auto", choices=("auto", "egl", "tiny"),
-                   help="what draws the operator window's 3-D view: egl (PyBullet's OpenGL renderer in an "
-                        "EGL context, no window needed), tiny (TinyRenderer, on the CPU), or auto (EGL on a "
-                        "hardware GL, else TinyRenderer, which is faster than a software GL). With "
-                        "--pybullet-gui its window's OpenGL draws it. Default: auto")
-    g.add_argument("--patient", default=None, metavar="FILE",
-                   help="a simulated patient (JSON; format in docs/patient_format.md) who feels a latent "
-                        "discomfort field and presses it: no beeps (--audio none by default); not with a "
-                        "human input")
-    g.add_argument("--gh-offset-mm", type=_gh_offset, default=None, metavar="A,S,L",
-                   help="simulation: the person's true GH centre displaced anterior, superior, lateral (mm) "
-                        "from where the robot assumes it (overrides a patient file's)")
-    g.add_argument("--calibrate-shoulder", action="store_true",
-                   help="before the task, move the arm about the start pose and fit the GH centre "
-                        "(functional joint-centre method); the fitted centre is then used everywhere")
-    g.add_argument("--discomfort-stop", type=level, default=None, metavar="LEVEL",
-                   help="hold the robot when the input stays at or above LEVEL (0-1) for 0.5 s")
-    g.add_argument("--hold-timeout", type=positive_float, default=5.0, metavar="S",
-                   help="a headless discomfort hold that has held still (backed off) longer than this ends "
-                        "the trial (saved). Default: 5")
-    g.add_argument("--hold-delay", type=nonneg_float, default=None, metavar="S",
-                   help="the participant's response delay (their familiarisation's), for --discomfort-stop: "
-                        "the hold backs off to where the robot was this long before the press reached the "
-                        "level. Default: 1.4")
-    g.add_argument("--hold-gain", type=positive_float, default=None, metavar="G",
-                   help="the participant's press gain at the level (their familiarisation's, "
-                        "safety.gain_at_level): the level is compared with press / gain. Default: 0.7")
-    g.add_argument("--hold-margin", type=nonneg_float, default=None, metavar="S",
-                   help="how much further back than one delay the hold goes, s. Default: 1")
-    g.add_argument("--rom", default=None, metavar="LIMITS",
-                   help='operator limits narrower than the anatomical ranges, e.g. "SE<=110,PE>=0"')
-    g.add_argument("--out", default="runs", metavar="DIR",
-                   help="folder for the session files. Default: runs")
-    g.add_argument("--operator", default="", help="operator's name or initials, stored in the file")
-    g.add_argument("--notes", default="", help="free-text notes stored in the file")
-    g.add_argument("--strain-map", default=None, metavar="FILE",
-                   help="a strain map in the partner group's layout (.npy [AR][PE][SE], 48 x 45 x 36 on the "
-                        "4 deg grid AR -90..98, PE -20..156, SE 0..140), shown normalised beside the "
-                        "discomfort map, and combined with it")
+    actions = []
 
+    def opt(*flags, **kw):
+        actions.append(g.add_argument(*flags, **kw))
+
+    opt("--task", default="A",
+        help="A, B, C (the paper's tasks, easiest to hardest), free (no reference: the "
+             "compliant functionality test), fam (familiarisation: learn the beep rate, "
+             "measure gain and delay), or the path of a task JSON file (format in the "
+             "docs/formats.md). Default: A")
+    opt("--input", default="sim", type=_input_source, metavar="SOURCE",
+        help="the participant's button: keyboard, slider (on-screen), sim (the simulated "
+             "participant), or serial:PORT / serial:auto (a potentiometer board). Default: sim")
+    opt("--audio", default="auto", choices=("auto", "simpleaudio", "sounddevice", "wav", "none"),
+        help="how the discomfort-emulating beeps are played: auto picks the best that works; "
+             "wav writes <stem>.wav beside the session file; none only logs the schedule. Default: auto")
+    opt("--side", default="left", choices=("left", "right"),
+        help="the treated arm (the paper used the left). Default: left")
+    opt("--participant", default="01", metavar="ID",
+        help="participant id, used in the file name sub-<ID>_... Default: 01")
+    opt("--run", type=positive_int, default=None, metavar="K",
+        help="run number in the file name; default: the next free one (never overwrites)")
+    opt("--seed", type=nonneg_int, default=0, metavar="N",
+        help="seed of the simulated participant and the simulation. Default: 0")
+    opt("--duration", type=positive_float, default=None, metavar="S",
+        help="trial length in seconds for free mode (tasks run their own path). Default: the path's length")
+    opt("--t-s", type=positive_float, default=0.01, metavar="S", dest="t_s",
+        help="sampling time of the map and the log, s. Default: 0.01")
+    opt("--realtime", action="store_true",
+        help="pace a headless trial to the wall clock (implied by a real input device)")
+    opt("--pybullet-gui", action="store_true",
+        help="open PyBullet's own 3-D window, paced to real time (needs an X display with GLX "
+             "and a 24-bit visual)")
+    opt("--pybullet-panels", action="store_true",
+        help="with --pybullet-gui: show the window's own side panels too")
+    opt("--renderer", default="auto", choices=("auto", "egl", "tiny"),
+        help="what draws the operator window's 3-D view: egl (PyBullet's OpenGL renderer in an "
+             "EGL context, no window needed), tiny (TinyRenderer, on the CPU), or auto (EGL on a "
+             "hardware GL, else TinyRenderer, which is faster than a software GL). With "
+             "--pybullet-gui its window's OpenGL draws it. Default: auto")
+    opt("--patient", default=None, metavar="FILE",
+        help="a simulated patient (JSON; format in docs/patient_format.md) who feels a latent "
+             "discomfort field and presses it: no beeps (--audio none by default); not with a "
+             "human input")
+    opt("--gh-offset-mm", type=_gh_offset, default=None, metavar="A,S,L",
+        help="simulation: the person's true GH centre displaced anterior, superior, lateral (mm) "
+             "from where the robot assumes it (overrides a patient file's)")
+    opt("--calibrate-shoulder", action="store_true",
+        help="before the task, move the arm about the start pose and fit the GH centre "
+             "(functional joint-centre method); the fitted centre is then used everywhere")
+    opt("--discomfort-stop", type=level, default=None, metavar="LEVEL",
+        help="hold the robot when the input stays at or above LEVEL (0-1) for 0.5 s")
+    opt("--hold-timeout", type=positive_float, default=5.0, metavar="S",
+        help="a headless discomfort hold that has held still (backed off) longer than this ends "
+             "the trial (saved). Default: 5")
+    opt("--hold-delay", type=nonneg_float, default=None, metavar="S",
+        help="the participant's response delay (their familiarisation's), for --discomfort-stop: "
+             "the hold backs off to where the robot was this long before the press reached the "
+             "level. Default: 1.4")
+    opt("--hold-gain", type=positive_float, default=None, metavar="G",
+        help="the participant's press gain at the level (their familiarisation's, "
+             "safety.gain_at_level): the level is compared with press / gain. Default: 0.7")
+    opt("--hold-margin", type=nonneg_float, default=None, metavar="S",
+        help="how much further back than one delay the hold goes, s. Default: 1")
+    opt("--rom", default=None, metavar="LIMITS",
+        help='operator limits narrower than the anatomical ranges, e.g. "SE<=110,PE>=0"')
+    opt("--out", default="runs", metavar="DIR",
+        help="folder for the session files. Default: runs")
+    opt("--operator", default="", help="operator's name or initials, stored in the file")
+    opt("--notes", default="", help="free-text notes stored in the file")
+    opt("--strain-map", default=None, metavar="FILE",
+        help="a strain map in the partner group's layout (.npy [AR][PE][SE], 48 x 45 x 36 on the "
+             "4 deg grid AR -90..98, PE -20..156, SE 0..140), shown normalised beside the "
+             "discomfort map, and combined with it")
+    return actions
+
+
+#: The trial options whose argparse ``dest`` is not their `TrialSpec` field's name.
+_FIELD_OF_DEST = {"duration": "duration_s", "hold_timeout": "hold_timeout_s", "hold_delay": "hold_delay_s",
+                  "hold_margin": "hold_margin_s"}
+
+
+def _trial_options():
+    """``{TrialSpec field: (argparse dest, flag)}`` of every trial option, read off the parser."""
+    return {_FIELD_OF_DEST.get(a.dest, a.dest): (a.dest, a.option_strings[0])
+            for a in add_trial_options(argparse.ArgumentParser(add_help=False))}
+
+
+def flag_message(error):
+    """The command line's line for a `SpecError`: its field named by the option that sets it
+    (``--t-s: 0.0015: the sampling time ...``); a field no option sets keeps its name."""
+    option = _trial_options().get(error.field)
+    return f"{option[1] if option else error.field}: {error.detail}"
 
 
 def spec_from_args(args):
-    """The `TrialSpec` of parsed trial options: the one place a Namespace becomes a trial."""
-    from ..trials.trial import TrialSpec
+    """The `TrialSpec` of parsed trial options: the one place a Namespace becomes a trial.
+    A value the spec refuses is one line naming the option (`UsageError`)."""
+    from ..trials.spec import SpecError, TrialSpec
 
-    return TrialSpec(task=args.task, side=args.side, participant=args.participant, run=args.run,
-                     seed=args.seed, input=args.input, audio=args.audio, t_s=args.t_s,
-                     duration_s=args.duration, realtime=args.realtime, pybullet_gui=args.pybullet_gui,
-                     pybullet_panels=args.pybullet_panels,
-                     # a headless trial draws no 3-D view
-                     renderer=args.renderer if args.command == "gui" else "tiny",
-                     discomfort_stop=args.discomfort_stop,
-                     # in the GUI the operator decides how long a hold may last
-                     hold_timeout_s=args.hold_timeout if args.command == "trial" else None,
-                     rom=args.rom, out=args.out, operator=args.operator, notes=args.notes,
-                     patient=args.patient, gh_offset_mm=args.gh_offset_mm,
-                     hold_delay_s=args.hold_delay, hold_gain=args.hold_gain, hold_margin_s=args.hold_margin,
-                     calibrate_shoulder=args.calibrate_shoulder,
-                     strain_map=strain_map_checked(args.strain_map))
+    values = {field: getattr(args, dest) for field, (dest, _) in _trial_options().items()}
+    # a headless trial draws no 3-D view
+    values["renderer"] = args.renderer if args.command == "gui" else "tiny"
+    # in the GUI the operator decides how long a hold may last
+    values["hold_timeout_s"] = args.hold_timeout if args.command == "trial" else None
+    values["strain_map"] = strain_map_checked(args.strain_map)
+    try:
+        return TrialSpec(**values)
+    except SpecError as e:
+        raise UsageError(flag_message(e)) from None
 
 
 def strain_map_checked(path):

@@ -2,7 +2,8 @@
 
 Familiarisation first, then every task K times in the order given (the paper: A, B, C, five
 times each, easiest first), with breaks between the trials as the participant needs them.
-The steps and the file names are those of the headless study (`bullet_therapy.study.run`)::
+A step is a `bullet_therapy.study.spec.PlannedTrial`, planned as the headless study plans a
+participant (`bullet_therapy.study.plan.plan_participant`): the same file names and seeds::
 
     <out>/sub-<id>/sub-<id>_task-fam_run-1.npz        familiarisation: once, run 1
     <out>/sub-<id>/sub-<id>_task-A_run-1.npz ... sub-<id>_task-C_run-<K>.npz
@@ -31,42 +32,22 @@ from __future__ import annotations
 
 import weakref
 import zlib
-from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import BadInput
 from ..trials.journal import SUFFIX as JOURNAL_SUFFIX
 from ..trials.journal import journal_in_use
-from ..storage.session_file import SessionFileError, read_session, sanitize_label, session_path
-from ..study.run import FAMILIARISATION, trial_seed
+from ..storage.session_file import SessionFileError, read_session, sanitize_label
+from ..study.plan import plan_participant
+from ..study.spec import FAMILIARISATION
 from ..storage.study_lock import acquire_for
 from ..study.manifest import set_aside
 from ..trial_end import needs_rerun
 
-__all__ = ["DEFAULT_TASKS", "DEFAULT_REPETITIONS", "Step", "Protocol", "set_aside"]   # set_aside: study_manifest's
+__all__ = ["DEFAULT_TASKS", "DEFAULT_REPETITIONS", "Protocol", "set_aside"]   # set_aside: study_manifest's
 
 DEFAULT_TASKS = (FAMILIARISATION, "A", "B", "C")
 DEFAULT_REPETITIONS = 5
-
-
-@dataclass(frozen=True)
-class Step:
-    """One trial of the protocol."""
-
-    index: int              # 1-based position in the protocol
-    task: str               # what the trial's --task is (a built-in name or a task file)
-    label: str              # the task's label in file names
-    run: int                # the repetition, 1-based; also the file's run number
-    repetitions: int        # how many times this task runs (1 for a familiarisation)
-    familiarisation: bool
-    path: Path              # where its session file goes
-    seed: int               # the trial's seed (it only drives the simulated participant)
-
-    def describe(self):
-        """``"familiarisation (task fam)"`` or ``"task B, repetition 2 of 5"``."""
-        if self.familiarisation:
-            return f"familiarisation (task {self.label})"
-        return f"task {self.label}, repetition {self.run} of {self.repetitions}"
 
 
 def _participant_number(pid):
@@ -108,8 +89,7 @@ class Protocol:
         self.out_dir = Path(out_dir)
         self.sub_dir = self.out_dir / f"sub-{self.participant}"
         self.seed = int(seed)
-        number = _participant_number(self.participant)
-        steps, labels = [], {}
+        loaded, labels = [], {}
         for name in tasks:
             task = load_task(name)          # TaskError (BadInput) names the file and the field
             label = task.label
@@ -117,13 +97,10 @@ class Protocol:
                 raise BadInput(f"protocol: {name} and {labels[label.lower()]} both name their files "
                                f"task-{label}")
             labels[label.lower()] = name
-            fam = task.familiarisation is not None
-            k_max = 1 if fam else repetitions
-            for run in range(1, k_max + 1):
-                steps.append(Step(len(steps) + 1, name, label, run, k_max, fam,
-                                  session_path(self.sub_dir, self.participant, label, run),
-                                  trial_seed(self.seed, number, label, run)))
-        self.steps = tuple(steps)
+            loaded.append((name, task))
+        #: the steps: `PlannedTrial` s under ``out_dir``, ``index`` their place in the protocol
+        self.steps = tuple(plan_participant(self.participant, _participant_number(self.participant), loaded,
+                                            repetitions, self.seed, folder=self.out_dir))
         self._valid = {}              # path -> (mtime_ns, size, rerun) of a file that read back
         self._lock = None             # the study folder's lock (`lock`)
         self.lock()                   # refused here, where the window reports a BadInput

@@ -18,6 +18,7 @@ import queue as queue_mod
 import signal
 import time
 import traceback
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -28,7 +29,21 @@ from .manifest import finite_or_none, now, sha256_of
 from ..storage.study_lock import under_lock
 from ..trial_end import completed, ended_by, needs_rerun
 
-__all__ = ["StopFlag", "trial_entry", "run_in_process", "run_pool"]
+__all__ = ["StudyJob", "StopFlag", "trial_entry", "run_in_process", "run_here", "run_pool", "shared_stop"]
+
+
+@dataclass(frozen=True)
+class StudyJob:
+    """What every trial of a study shares, handed to the workers (pickled to each process)."""
+
+    out: str                    # the study folder
+    side: str
+    audio: str                  # each trial's --audio (none or wav)
+    seed: int                   # the study's --seed
+    models: dict                # participant id -> its participant model (a dict)
+    calibrate_shoulder: bool    # the participants' trials
+    twin_offset: int            # a calibrated twin's run is this + the repetition
+    lock: dict | None           # the study's lock (`study_lock.under_lock`)
 
 
 class StopFlag:
@@ -83,35 +98,35 @@ def _run_one(spec, job):
     """Run one trial in this process and write its file; returns its entry, or None when the
     study was asked to stop before it began."""
     from ..devices.inputs.base import SimInput
-    from ..trials.trial import Trial, TrialSpec
+    from ..trials.spec import TrialSpec
+    from ..trials.trial import Trial
 
-    out_dir = Path(job["out"])
+    out_dir = Path(job.out)
     sub_dir = out_dir / f"sub-{spec.participant}"
     path = out_dir / spec.rel_path
     if spec.patient is None:
-        model = ParticipantModel.from_dict(job["models"][spec.participant])
-        extra = {"study": {"seed": job["seed"], "participant_index": spec.index,
-                           "participant_seed": participant_seed(job["seed"], spec.index),
-                           "repetition": spec.repetition, "trial_seed": spec.seed,
+        model = ParticipantModel.from_dict(job.models[spec.participant])
+        extra = {"study": {"seed": job.seed, "participant_index": spec.number,
+                           "participant_seed": participant_seed(job.seed, spec.number),
+                           "repetition": spec.run, "trial_seed": spec.seed,
                            "task_sha256": spec.task_sha256},
                  "participant_model": model.to_dict()}
-        trial_spec = TrialSpec(task=spec.task, participant=spec.participant, run=spec.repetition,
-                               seed=spec.seed, side=job["side"], audio=job["audio"], input="sim",
-                               out=str(sub_dir), extra=extra,
-                               calibrate_shoulder=bool(job.get("calibrate_shoulder")),
-                               notes=f"simulated study, participant {spec.index}, repetition {spec.repetition}")
+        trial_spec = TrialSpec(task=spec.task, participant=spec.participant, run=spec.run,
+                               seed=spec.seed, side=job.side, audio=job.audio, input="sim",
+                               out=str(sub_dir), extra=extra, calibrate_shoulder=job.calibrate_shoulder,
+                               notes=f"simulated study, participant {spec.number}, repetition {spec.run}")
         source = SimInput(model, seed=spec.seed)
     else:
         # The patient presses through `inputs.PatientInput`, which Trial.open builds from the
         # patient file (with the trial's seed); their true GH offset comes from the file too.
-        repetition = spec.repetition - (job["twin_offset"] if spec.calibrate else 0)
-        extra = {"study": {"seed": job["seed"], "patient_index": spec.index, "patient_file": spec.patient,
+        repetition = spec.run - (job.twin_offset if spec.calibrate else 0)
+        extra = {"study": {"seed": job.seed, "patient_index": spec.number, "patient_file": spec.patient,
                            "repetition": repetition, "trial_seed": spec.seed,
                            "task_sha256": spec.task_sha256, "calibrated_twin": spec.calibrate,
                            "twin_of": spec.twin_of}}
         what = f"calibrated twin of {spec.twin_of}" if spec.calibrate else f"repetition {repetition}"
-        trial_spec = TrialSpec(task=spec.task, participant=spec.participant, run=spec.repetition,
-                               seed=spec.seed, side=job["side"], audio=job["audio"], input="sim",
+        trial_spec = TrialSpec(task=spec.task, participant=spec.participant, run=spec.run,
+                               seed=spec.seed, side=job.side, audio=job.audio, input="sim",
                                out=str(sub_dir), extra=extra, patient=str(out_dir / spec.patient),
                                calibrate_shoulder=spec.calibrate,
                                notes=f"simulated study, patient {spec.participant}, {what}")
@@ -182,6 +197,17 @@ def run_in_process(specs, job, report):
     return reports
 
 
+def run_here(specs, job, report, stop, tick):
+    """`run_in_process` in the study process itself: ``stop`` (a `StopFlag`) is looked at
+    between trials and at every progress tick, ``tick()`` called while a trial runs."""
+    global _STOP, _TICK
+    _STOP, _TICK = stop, tick
+    try:
+        return run_in_process(specs, job, report)
+    finally:
+        _STOP = _TICK = None
+
+
 _WORKER_QUEUE = None
 
 
@@ -227,7 +253,7 @@ def _worker_trials(specs, job):
             _WORKER_QUEUE.put((kind, payload))
         except Exception:  # noqa: BLE001 - progress only; the result carries the reports
             pass
-    with under_lock(job["out"], job.get("lock")):
+    with under_lock(job.out, job.lock):
         return run_in_process(specs, job, report)
 
 

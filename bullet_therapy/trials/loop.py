@@ -35,37 +35,40 @@ PHYSICS_DT = 0.001
 TABLE_S = 1000.0
 
 
-@dataclass
+@dataclass(kw_only=True)
 class SessionConfig:
-    """What a trial is run with; all of it lands in the file's metadata."""
+    """What the loop runs with; all of it lands in the file's metadata. Made from a
+    `bullet_therapy.trials.spec.TrialSpec` by `bullet_therapy.trials.spec.session_config`
+    (which fills every field without a default here: the trial's settings have their
+    defaults in one place, the spec); the defaulted fields are the loop's own."""
 
-    participant: str = "01"
-    run: int | None = None
-    side: str = "left"
-    seed: int = 0
-    input: str = "sim"
-    audio: str = "none"
-    t_s: float = 0.01
-    resolution_deg: float = 4.0
-    widths_deg: tuple = (60.0, 25.0, 25.0)
-    support_threshold: float = SUPPORT_THRESHOLD
-    operator: str = ""
-    notes: str = ""
-    duration_s: float | None = None
-    mode: str = "therapy"
-    discomfort_stop: float | None = None
-    hold_timeout_s: float | None = None
+    participant: str
+    run: int | None
+    side: str
+    seed: int
+    input: str
+    audio: str
+    t_s: float
+    operator: str
+    notes: str
+    duration_s: float | None
+    mode: str
+    discomfort_stop: float | None
+    hold_timeout_s: float | None
     # The discomfort hold's response model (`bullet_therapy.safety.DiscomfortHold`): delay and
     # gain from the participant's familiarisation, margin and gap; None takes the hold's stated
     # defaults (0, 1, 0, 0 is the hold before it knew of the delay).
-    hold_delay_s: float | None = None
-    hold_gain: float | None = None
-    hold_margin_s: float | None = None
-    hold_gap_s: float | None = None
-    limits: Limits = field(default_factory=Limits)
+    hold_delay_s: float | None
+    hold_gain: float | None
+    hold_margin_s: float | None
+    hold_gap_s: float | None
     # The strain map shown beside the map, as the file records it ({path, sha256}; None: none).
-    strain_map: dict | None = None
-    extra: dict = field(default_factory=dict)
+    strain_map: dict | None
+    extra: dict
+    resolution_deg: float = 4.0
+    widths_deg: tuple = (60.0, 25.0, 25.0)
+    support_threshold: float = SUPPORT_THRESHOLD
+    limits: Limits = field(default_factory=Limits)
 
     def __post_init__(self):
         n = self.t_s / PHYSICS_DT

@@ -1,8 +1,8 @@
 """One trial, from its typed description to its saved file: `TrialSpec` and `Trial`.
 
 `TrialSpec` is everything a trial is run with (task, arm, participant, run, seed, input,
-audio, timing, limits, output folder), built once: by the command line (`cli.spec_from_args`),
-by the GUI's set-up, by a study's plan. `Trial` is the one lifecycle around the session loop
+audio, timing, limits, output folder), built once: by the command line (`spec_from_args`),
+by the GUI's set-up, by a study's worker. `Trial` is the one lifecycle around the session loop
 that every front end uses:
 
 1. ``Trial.open(spec)`` checks the output folder (a file, or not writable: refused before
@@ -19,139 +19,36 @@ that every front end uses:
    data is (the journal), and the data stays in memory for another try;
 4. `Trial.close` closes the world, the input and the sink.
 
->>> spec = TrialSpec(task="A", seed=3)
->>> spec.participant, spec.side, spec.audio
-('01', 'left', 'auto')
->>> TrialSpec(task="A", run=0)
-Traceback (most recent call last):
-...
-bullet_therapy.errors.UsageError: run: expected a whole number >= 1 or None, got 0
+`TrialSpec` and its checks live in `bullet_therapy.trials.spec`.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import os
-import re
 import signal
 import sys
 import tempfile
 import time
 from contextlib import contextmanager
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import NotSaved, UsageError
 from ..shoulder import asl_to_shoulder_frame
-from ..storage.session_file import SessionExistsError, sanitize_label, session_path, write_new_session, write_session
+from ..storage.session_file import SessionExistsError, session_path, write_new_session, write_session
+from .spec import AUDIO_CHOICES, LIVE_AUDIO, MAX_TRIAL_S, TrialSpec  # noqa: F401 - TrialSpec: its old home
 
 __all__ = ["TrialSpec", "Trial", "Saved", "JournalRecorder", "check_out_dir", "open_input", "open_sink",
            "interrupts_end", "strain_map_record",
            "LIVE_AUDIO", "AUDIO_CHOICES"]
 
-LIVE_AUDIO = ("simpleaudio", "sounddevice")
-MAX_ID_CHARS = 64
-PARTICIPANT_RE = re.compile(rf"[A-Za-z0-9]{{1,{MAX_ID_CHARS}}}")
-#: The longest trial (4 h: 1.44 million samples at 10 ms, about 140 MB in memory): longer is
-#: refused before anything runs, with what it would need.
-MAX_TRIAL_S = 4 * 3600.0
 #: Memory of one logged sample (t, three states, two intensities), bytes.
 SAMPLE_BYTES = 8 * 12
 #: An input silent for this long from the start of a trial stops it (exit 2).
 SILENT_START_S = 5.0
 #: PyBullet's window shows the elbow's trail and the discomfort this often (session time).
 SHOW_EVERY_S = 0.1
-AUDIO_CHOICES = ("auto",) + LIVE_AUDIO + ("wav", "none")
-#: What draws the operator window's 3-D view (`bullet_therapy.sim.world.RENDERERS`, named here
-#: without importing PyBullet).
-RENDERERS = ("tiny", "auto", "egl")
-#: Largest simulated GH offset (`bullet_therapy.patient.MAX_GH_OFFSET_MM`).
-MAX_GH_OFFSET_MM = 50.0
-
-
-@dataclass(frozen=True)
-class TrialSpec:
-    """What one trial is run with. Immutable: a variant is ``dataclasses.replace(spec, ...)``.
-
-    ``hold_timeout_s``: a discomfort hold longer than this ends the trial (None: the operator
-    decides, as in the GUI). ``extra``: metadata added to the session file (a study's or a
-    protocol's bookkeeping). ``volume`` of a live sink, 0-1.
-    """
-
-    task: str = "A"
-    side: str = "left"
-    participant: str = "01"
-    run: int | None = None
-    seed: int = 0
-    input: str = "sim"
-    audio: str = "auto"
-    t_s: float = 0.01
-    duration_s: float | None = None
-    realtime: bool = False
-    pybullet_gui: bool = False
-    pybullet_panels: bool = False
-    renderer: str = "tiny"
-    discomfort_stop: float | None = None
-    hold_timeout_s: float | None = 5.0
-    # The discomfort hold's delay and gain (the participant's familiarisation: see
-    # `bullet_therapy.safety.gain_at_level`), margin and gap; None: `bullet_therapy.safety`'s
-    # stated defaults (a patient's own values are not used: the robot cannot know them).
-    hold_delay_s: float | None = None
-    hold_gain: float | None = None
-    hold_margin_s: float | None = None
-    hold_gap_s: float | None = None
-    rom: str | None = None
-    out: str = "runs"
-    operator: str = ""
-    notes: str = ""
-    volume: float = 1.0
-    extra: dict = field(default_factory=dict)
-    patient: str | None = None
-    gh_offset_mm: tuple | None = None
-    calibrate_shoulder: bool = False
-    # A strain map in the partner group's layout, shown beside the discomfort map
-    # (`bullet_therapy.storage.strain_map`); None: none.
-    strain_map: str | None = None
-
-    def __post_init__(self):
-        if not (isinstance(self.participant, str) and PARTICIPANT_RE.fullmatch(self.participant)):
-            raise UsageError(f"--participant: {str(self.participant)[:40]!r}: a participant id is 1 to "
-                             f"{MAX_ID_CHARS} ASCII letters and digits (a BIDS label: no spaces, '-', '_' "
-                             "or other scripts), e.g. 01 or P7")
-        n = self.t_s / 0.001
-        if not (isinstance(self.t_s, (int, float)) and math.isfinite(self.t_s) and 0.001 <= self.t_s <= 1.0
-                and abs(n - round(n)) < 1e-6):
-            raise UsageError(f"--t-s: {self.t_s!r}: the sampling time must be a whole number of the "
-                             "1 ms physics steps, from 0.001 to 1 s")
-        if self.duration_s is not None and not (math.isfinite(self.duration_s)
-                                                and 0 < self.duration_s <= MAX_TRIAL_S):
-            raise UsageError(f"--duration: {self.duration_s!r} s: a trial lasts at most {MAX_TRIAL_S:g} s "
-                             f"({MAX_TRIAL_S / 3600:g} h)")
-        if self.side not in ("left", "right"):
-            raise UsageError(f"side: expected left or right, got {self.side!r}")
-        if self.run is not None and not (isinstance(self.run, int) and not isinstance(self.run, bool)
-                                         and self.run >= 1):
-            raise UsageError(f"run: expected a whole number >= 1 or None, got {self.run!r}")
-        if self.renderer not in RENDERERS:
-            raise UsageError(f"--renderer: expected one of {', '.join(RENDERERS)}, got {self.renderer!r}")
-        if self.gh_offset_mm is not None:
-            off = self.gh_offset_mm
-            if (not isinstance(off, tuple) or len(off) != 3
-                    or not all(isinstance(v, float) and math.isfinite(v) for v in off)):
-                raise UsageError(f"--gh-offset-mm: expected three finite numbers A,S,L (mm), got {off!r}")
-            if math.hypot(*off) > MAX_GH_OFFSET_MM:
-                raise UsageError(f"--gh-offset-mm: |offset| = {math.hypot(*off):.4g} mm; at most "
-                                 f"{MAX_GH_OFFSET_MM:g} mm")
-        if self.audio not in AUDIO_CHOICES:
-            raise UsageError(f"audio: expected one of {', '.join(AUDIO_CHOICES)}, got {self.audio!r}")
-        try:
-            sanitize_label(self.participant, "participant")
-        except ValueError as e:
-            raise UsageError(f"--participant: {e}") from None
-
-    def replace(self, **changes):
-        return dataclasses.replace(self, **changes)
 
 
 @dataclass
@@ -226,7 +123,8 @@ class Trial:
 
     @classmethod
     def _open(cls, spec, out, lock, source, sink, accelerated_audio_note):
-        from .loop import SessionConfig, TrialLoop
+        from .loop import TrialLoop
+        from .spec import session_config
         from ..tasks import limit_task, load_task, parse_rom
 
         task = load_task(spec.task)
@@ -234,9 +132,6 @@ class Trial:
             task = limit_task(task, parse_rom(spec.rom), f"the operator's limits (--rom {spec.rom})")
         if spec.run is not None:
             _refuse_taken_run(out, spec.participant, task.label, spec.run)
-        # A reference task moves the arm; free mode lets the person move it (the compliant
-        # functionality test); familiarisation holds the start pose while they listen.
-        mode = "hold" if task.familiarisation else "therapy" if task.has_reference else "compliant"
         if spec.duration_s is not None and (task.has_reference or task.familiarisation):
             raise UsageError("bullet-therapy: --duration is for free mode; a task runs its own path")
         length = spec.duration_s if spec.duration_s is not None else task.duration_s
@@ -273,14 +168,7 @@ class Trial:
             if sink is None:
                 sink, realtime = open_sink(spec.audio, realtime, spec.volume, accelerated_audio_note)
                 opened.append(sink)
-            config = SessionConfig(participant=spec.participant, run=spec.run, side=spec.side,
-                                   seed=spec.seed, input=source.name, audio=sink.name, t_s=spec.t_s,
-                                   operator=spec.operator, notes=spec.notes, duration_s=spec.duration_s,
-                                   mode=mode, discomfort_stop=spec.discomfort_stop,
-                                   hold_timeout_s=spec.hold_timeout_s, hold_delay_s=spec.hold_delay_s,
-                                   hold_gain=spec.hold_gain, hold_margin_s=spec.hold_margin_s,
-                                   hold_gap_s=spec.hold_gap_s, strain_map=strain_map,
-                                   extra=dict(spec.extra))
+            config = session_config(spec, task, spec.run, source, sink, strain_map)
             from ..sim.world import TherapyWorld  # PyBullet is heavy: imported only when a trial runs
 
             # The trial's seed drives the simulated participant; the world's only picks IK

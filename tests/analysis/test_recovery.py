@@ -21,8 +21,10 @@ from bullet_therapy.recovery import (gap_share, pair_twins, step_summary, target
                                      verdict, waterfall)
 from bullet_therapy.trials.loop import recovery_summary
 from bullet_therapy.storage.session_file import read_session
-from bullet_therapy.study.run import (CALIBRATED_RUN_OFFSET, StudySpec, patient_trial_seed, plan_patients,
-                                  read_manifest, run_study)
+from bullet_therapy.commands.study import study_command
+from bullet_therapy.study.manifest import read_manifest
+from bullet_therapy.study.plan import patient_trial_seed, plan_patients
+from bullet_therapy.study.spec import CALIBRATED_RUN_OFFSET, StudySpec
 from bullet_therapy.tasks import Cloud, load_task
 
 NAN = math.nan
@@ -113,9 +115,9 @@ def test_plan_patients_twins_keep_seed_and_run_offset():
     assert len(twins) == len(raw) == 4
     for t in twins:
         r = raw[t.twin_of]
-        assert (t.seed, t.label, t.repetition) == (r.seed, r.label, CALIBRATED_RUN_OFFSET + r.repetition)
-        assert t.rel_path == f"sub-P01/sub-P01_task-{r.label}_run-{100 + r.repetition}.npz"
-        assert r.seed == patient_trial_seed(4, 1, r.label, r.repetition)
+        assert (t.seed, t.label, t.run) == (r.seed, r.label, CALIBRATED_RUN_OFFSET + r.run)
+        assert t.rel_path == f"sub-P01/sub-P01_task-{r.label}_run-{100 + r.run}.npz"
+        assert r.seed == patient_trial_seed(4, 1, r.label, r.run)
     assert all(s.patient == f"patients/{s.participant}.json" for s in plan)
     # a twin's name does not depend on K
     assert plan_patients(pats, 3, tasks, 4)[-1].rel_path != plan[-1].rel_path
@@ -124,9 +126,9 @@ def test_plan_patients_twins_keep_seed_and_run_offset():
 
 def test_bad_study_sizes_are_refused(tmp_path):
     with pytest.raises(UsageError, match="--patients"):
-        run_study(StudySpec(participants=0, patients=0, repetitions=1, out=str(tmp_path / "s")))
+        study_command(StudySpec(participants=0, patients=0, repetitions=1, out=str(tmp_path / "s")))
     with pytest.raises(UsageError, match="--repetitions"):
-        run_study(StudySpec(participants=0, patients=1, repetitions=100, out=str(tmp_path / "s")))
+        study_command(StudySpec(participants=0, patients=1, repetitions=100, out=str(tmp_path / "s")))
 
 
 # --------------------------------------------------------------------------- a wrong gain
@@ -203,7 +205,7 @@ def tiny(tmp_path_factory):
     task.write_text(json.dumps(SHORT))
     out = root / "study"
     spec = StudySpec(participants=1, patients=1, repetitions=1, tasks=str(task), out=str(out), seed=11)
-    assert run_study(spec) == 0
+    assert study_command(spec) == 0
     report = analyze(out, root / "report")
     return spec, out, root / "report", report
 
@@ -236,7 +238,7 @@ def test_the_study_draws_writes_and_lists_the_patient(tiny, capsys):
     assert m["trials"]["sub-P01/sub-P01_task-fam_run-1.npz"]["familiarisation"]["gain"] > 0
     # resuming has nothing to do
     capsys.readouterr()
-    assert run_study(spec) == 0
+    assert study_command(spec) == 0
     assert "(0 run, 5 kept)" in capsys.readouterr().out
 
 

@@ -6,7 +6,8 @@ import json
 import numpy as np
 import pytest
 
-from bullet_therapy.commands.cli import _join_negative_values, build_parser
+from bullet_therapy.commands.cli import build_parser
+from bullet_therapy.commands.trial_options import join_negative_values
 from bullet_therapy.storage.session_file import read_session
 from cli_helpers import cli, one_line_exit_2
 
@@ -34,7 +35,7 @@ def test_trial_takes_a_negative_offset_in_both_spellings(tmp_path):
 
 def test_gui_reads_a_negative_offset_and_checks_it():
     # the GUI's options are the trial's; a window is not needed to see the value arrive
-    args = build_parser().parse_args(_join_negative_values(["gui", "--gh-offset-mm", "-50,0,0"]))
+    args = build_parser().parse_args(join_negative_values(["gui", "--gh-offset-mm", "-50,0,0"]))
     assert args.gh_offset_mm == (-50.0, 0.0, 0.0)
     # through the real command line: the value reaches the option's own check, which names it
     line = one_line_exit_2(cli("gui", "--gh-offset-mm", "-50,0"), "--gh-offset-mm", "-50,0")
@@ -43,8 +44,16 @@ def test_gui_reads_a_negative_offset_and_checks_it():
 
 def test_only_a_number_is_joined():
     # an option after --gh-offset-mm is still an option (argparse then says the value is missing)
-    assert _join_negative_values(["trial", "--gh-offset-mm", "--task", "A"]) == \
+    assert join_negative_values(["trial", "--gh-offset-mm", "--task", "A"]) == \
         ["trial", "--gh-offset-mm", "--task", "A"]
-    assert _join_negative_values(["trial", "--notes", "x", "--", "--gh-offset-mm", "-1,0,0"]) == \
+    assert join_negative_values(["trial", "--notes", "x", "--", "--gh-offset-mm", "-1,0,0"]) == \
         ["trial", "--notes", "x", "--", "--gh-offset-mm", "-1,0,0"]
     one_line_exit_2(cli("trial", "--headless", "--gh-offset-mm", "--task", "A"), "--gh-offset-mm")
+
+
+def test_an_offset_too_large_names_the_flag(tmp_path):
+    # the spec refuses the field (gh_offset_mm); the command line names the option that set it
+    # (|(40, 30, 10)| = sqrt(2600) = 50.99 mm)
+    line = one_line_exit_2(cli("trial", "--headless", "--gh-offset-mm", "40,30,10", "--out", str(tmp_path)),
+                           "--gh-offset-mm")
+    assert line.endswith("--gh-offset-mm: |offset| = 50.99 mm; at most 50 mm")

@@ -10,7 +10,8 @@ from bullet_therapy.beeps import schedule_onsets
 from bullet_therapy.devices.inputs.base import SimInput
 from bullet_therapy.participant import (SILENT_CYCLE_S, Cohort, ParticipantModel, Population,
                                         SimulatedParticipant, participant_seed, respond)
-from bullet_therapy.trials.loop import SessionConfig, TrialLoop
+from bullet_therapy.trials.loop import TrialLoop
+from bullet_therapy.trials.spec import TrialSpec, session_config
 from bullet_therapy.tasks import load_task
 
 #: A participant without any randomness or extrapolation: the hand-worked cases.
@@ -157,7 +158,7 @@ def test_cohort_participants_depend_only_on_seed_and_number():
 def test_respond_replays_what_the_session_loop_drove():
     task = load_task("A")
     model = Cohort(0).model(1)
-    loop = TrialLoop(task, FakeWorld(), SimInput(model, seed=5), SessionConfig())
+    loop = TrialLoop(task, FakeWorld(), SimInput(model, seed=5), session_config(TrialSpec(), task, None))
     loop.begin()
     loop.run()
     arrays, _ = loop.result()

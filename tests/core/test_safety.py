@@ -9,7 +9,8 @@ import pytest
 from bullet_therapy.devices.inputs.base import InputSource
 from bullet_therapy.safety import (BACK_OFF_RATE, DEFAULT_DELAY_S, DEFAULT_GAIN, DEFAULT_MARGIN_S, HISTORY_S,
                                    DiscomfortHold, InputWatchdog, LimitMonitor, gain_at_level)
-from bullet_therapy.trials.loop import SessionConfig, TrialLoop
+from bullet_therapy.trials.loop import TrialLoop
+from bullet_therapy.trials.spec import session_config
 from bullet_therapy.tasks import load_task
 from bullet_therapy.trials.trial import TrialSpec
 from bullet_therapy.sim.world import TherapyWorld
@@ -211,7 +212,9 @@ class Scripted(InputSource):
 def run_trial(source, seconds, **config):
     task = load_task("A")
     world = TherapyWorld(side="left")
-    loop = TrialLoop(task, world, source, SessionConfig(**config))
+    # no hold timeout unless the test gives one (a headless trial's default is 5 s)
+    spec = TrialSpec(**{"hold_timeout_s": None, **config})
+    loop = TrialLoop(task, world, source, session_config(spec, task, None))
     loop.begin()
     while not loop.done and loop.t < seconds:
         loop.advance(10)

@@ -94,14 +94,22 @@ def _check_break(app, step, done, total):
 def test_the_protocol_plan_is_the_headless_studys():
     """No display needed: the steps, file names and seeds of the default protocol are those of
     `bullet-therapy study` for participant 01."""
-    from bullet_therapy.study.run import _load_tasks, plan_study
     from bullet_therapy.gui.protocol import DEFAULT_TASKS, Protocol
+    from bullet_therapy.participant import trial_seed
+    from bullet_therapy.study.plan import load_tasks, plan_study
+    from bullet_therapy.study.spec import PlannedTrial
 
     p = Protocol("01", "/nowhere", DEFAULT_TASKS, repetitions=5, seed=7)
-    plan = plan_study(1, 5, _load_tasks("A,B,C"), 7)
+    plan = plan_study(1, 5, load_tasks("A,B,C"), 7)
     assert len(p) == len(plan) == 16
+    assert all(isinstance(s, PlannedTrial) for s in p.steps + tuple(plan))     # one type of planned trial
     assert [s.path.relative_to("/nowhere").as_posix() for s in p.steps] == [t.rel_path for t in plan]
-    assert [(s.label, s.run, s.seed) for s in p.steps] == [(t.label, t.repetition, t.seed) for t in plan]
+    assert [(s.label, s.run, s.seed) for s in p.steps] == [(t.label, t.run, t.seed) for t in plan]
+    # written out: fam once, then each task 5 times, seeded by (study seed, participant 1, label, run)
+    expected = [("fam", 1)] + [(label, run) for label in "ABC" for run in range(1, 6)]
+    assert [(s.label, s.run) for s in p.steps] == expected
+    assert [s.seed for s in p.steps] == [trial_seed(7, 1, label, run) for label, run in expected]
+    assert p.steps[7].path == Path("/nowhere/sub-01/sub-01_task-B_run-2.npz") and p.steps[7].index == 8
     assert p.steps[0].describe() == "familiarisation (task fam)"
     assert p.steps[6].describe() == "task B, repetition 1 of 5"
 

@@ -14,7 +14,10 @@ from bullet_therapy.commands.cli import UsageError
 from bullet_therapy.metrics import mean_std
 from bullet_therapy.participant import Cohort
 from bullet_therapy.storage.session_file import read_session
-from bullet_therapy.study.run import MANIFEST_NAME, StudySpec, plan_study, read_manifest, run_study, trial_seed
+from bullet_therapy.commands.study import study_command
+from bullet_therapy.study.manifest import MANIFEST_NAME, read_manifest
+from bullet_therapy.study.plan import plan_study, trial_seed
+from bullet_therapy.study.spec import StudySpec
 from bullet_therapy.tasks import load_task
 
 from cli_helpers import cli
@@ -114,7 +117,7 @@ def test_resume_keeps_valid_trials_and_redoes_broken_ones(study, tmp_path, capsy
     (out / "sub-02" / "sub-02_task-fam_run-1.npz").unlink()
     args = StudySpec(participants=2, repetitions=1, tasks="A", out=str(out), seed=7, audio="none",
                      side="left", jobs=1)
-    assert run_study(args) == 0
+    assert study_command(args) == 0
     cap = capsys.readouterr()
     notes = [line for line in cap.err.splitlines() if "moved to" in line]
     assert len(notes) == 2 and any("sub-01_task-A_run-1.npz" in n for n in notes)
@@ -130,7 +133,7 @@ def test_resume_keeps_valid_trials_and_redoes_broken_ones(study, tmp_path, capsy
     m = read_manifest(out)
     assert all(e["status"] == "done" for e in m["trials"].values())
     # A second resume has nothing to do.
-    assert run_study(args) == 0
+    assert study_command(args) == 0
     assert "(0 run, 4 kept)" in capsys.readouterr().out
 
 
@@ -148,7 +151,7 @@ def test_resume_with_another_seed_is_refused(study, tmp_path):
 @pytest.mark.parametrize("tasks, word", [("A,nope", "nope"), ("fam,A", "fam"), ("A,A", "task-A")])
 def test_bad_task_lists_are_refused_before_anything_runs(tmp_path, tasks, word):
     with pytest.raises(Exception) as e:
-        run_study(StudySpec(participants=1, repetitions=1, tasks=tasks, out=str(tmp_path / "s"),
+        study_command(StudySpec(participants=1, repetitions=1, tasks=tasks, out=str(tmp_path / "s"),
                             seed=0, audio="none", side="left", jobs=1))
     assert isinstance(e.value, ValueError) and word in str(e.value)
     assert not (tmp_path / "s" / MANIFEST_NAME).exists()
@@ -156,7 +159,7 @@ def test_bad_task_lists_are_refused_before_anything_runs(tmp_path, tasks, word):
 
 def test_live_audio_is_refused_for_a_study(tmp_path):
     with pytest.raises(UsageError, match="--audio wav"):
-        run_study(StudySpec(participants=1, repetitions=1, tasks="A", out=str(tmp_path), seed=0,
+        study_command(StudySpec(participants=1, repetitions=1, tasks="A", out=str(tmp_path), seed=0,
                             audio="simpleaudio", side="left", jobs=1))
 
 

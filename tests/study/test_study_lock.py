@@ -16,7 +16,7 @@ from study_helpers import ROOT, TINY, lock_info, run, start, wait_for
 
 from bullet_therapy.errors import BadInput
 from bullet_therapy.storage.session_file import read_session
-from bullet_therapy.study.run import read_manifest
+from bullet_therapy.study.manifest import read_manifest
 from bullet_therapy.trial_end import ended_by
 
 pytestmark = [pytest.mark.sim, pytest.mark.cli]

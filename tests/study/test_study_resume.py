@@ -14,8 +14,7 @@ from study_helpers import TINY, run, start, wait_for
 
 from bullet_therapy.commands.progress import ProgressBar
 from bullet_therapy.storage.session_file import read_session
-from bullet_therapy.study.run import read_manifest
-from bullet_therapy.study.manifest import LOG_NAME, MANIFEST_NAME, OLD_SCHEMA, read_study
+from bullet_therapy.study.manifest import LOG_NAME, MANIFEST_NAME, OLD_SCHEMA, read_manifest, read_study
 from bullet_therapy.trial_end import ended_by
 
 pytestmark = [pytest.mark.sim, pytest.mark.cli]

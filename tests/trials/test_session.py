@@ -9,7 +9,8 @@ import pytest
 from bullet_therapy.beeps import schedule_onsets
 from bullet_therapy.devices.inputs.base import SimInput
 from bullet_therapy.metrics import intensity_score, map_score
-from bullet_therapy.trials.loop import SessionConfig, TrialLoop
+from bullet_therapy.trials.loop import TrialLoop
+from bullet_therapy.trials.spec import TrialSpec, session_config
 from bullet_therapy.storage.session_file import read_session
 from bullet_therapy.tasks import Task, load_task
 from bullet_therapy.sim.world import TherapyWorld
@@ -101,7 +102,7 @@ def test_free_mode_compliant_trial_has_nan_reference(tmp_path):
     task = load_task("free")
     world = TherapyWorld(side="left")
     try:
-        loop = TrialLoop(task, world, SimInput(seed=1), SessionConfig(mode="compliant", duration_s=8.0))
+        loop = TrialLoop(task, world, SimInput(seed=1), session_config(TrialSpec(duration_s=8.0), task, None))
         loop.begin()
         loop.run()
     finally:
@@ -124,7 +125,7 @@ def test_unreachable_task_is_refused_before_anything_moves(tmp_path):
     far = Task("far", [0, 0, 90], [[0, 150, 20]], 5.0)
     world = TherapyWorld(side="left")
     try:
-        loop = TrialLoop(far, world, SimInput(), SessionConfig())
+        loop = TrialLoop(far, world, SimInput(), session_config(TrialSpec(), far, None))
         with pytest.raises(ValueError, match="reach"):
             loop.begin()
         assert loop.k == 0
@@ -136,7 +137,7 @@ def test_familiarisation_beeps_follow_the_press_then_the_levels():
     task = load_task("fam")
     world = TherapyWorld(side="left")
     try:
-        loop = TrialLoop(task, world, SimInput(seed=2), SessionConfig(mode="hold"))
+        loop = TrialLoop(task, world, SimInput(seed=2), session_config(TrialSpec(), task, None))
         loop.begin()
         loop.run()
     finally:
@@ -163,7 +164,7 @@ def test_protective_stop_goes_compliant_at_once_and_keeps_the_data():
     task = load_task("A")
     world = TherapyWorld(side="left")
     try:
-        loop = TrialLoop(task, world, SimInput(), SessionConfig())
+        loop = TrialLoop(task, world, SimInput(), session_config(TrialSpec(), task, None))
         loop.begin()
         loop.advance(300)
         loop.protective_stop("test")
@@ -183,7 +184,7 @@ def test_pause_freezes_the_task_clock_and_logging():
     task = load_task("A")
     world = TherapyWorld(side="left")
     try:
-        loop = TrialLoop(task, world, SimInput(), SessionConfig())
+        loop = TrialLoop(task, world, SimInput(), session_config(TrialSpec(), task, None))
         loop.begin()
         loop.advance(200)
         loop.pause()

@@ -9,7 +9,8 @@ from bullet_therapy import trial_end
 from bullet_therapy.gui.controller import TrialController
 from bullet_therapy.devices.inputs.base import SimInput
 from bullet_therapy.trials.journal import read_journal, recover
-from bullet_therapy.trials.loop import SessionConfig, TrialLoop
+from bullet_therapy.trials.loop import TrialLoop
+from bullet_therapy.trials.spec import session_config
 from bullet_therapy.storage.session_file import read_session, write_session
 from bullet_therapy.tasks import load_task
 from bullet_therapy.trials.trial import Trial, TrialSpec
@@ -26,7 +27,9 @@ def world():
 
 
 def _loop(task, world, **config):
-    loop = TrialLoop(task, world, SimInput(seed=1), SessionConfig(**config))
+    # no hold timeout unless the test gives one (a headless trial's default is 5 s)
+    spec = TrialSpec(**{"hold_timeout_s": None, **config})
+    loop = TrialLoop(task, world, SimInput(seed=1), session_config(spec, task, None))
     loop.begin()
     return loop
 

@@ -3,6 +3,8 @@ bookkeeping (begin, the samples, how it ends, a protective stop, pause and resum
 recorder) without PyBullet. The same loop on the real world is tested under `sim`
 (test_session, test_safety, test_trial_ending)."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 from fake_world import FakeWorld
@@ -10,7 +12,8 @@ from fake_world import FakeWorld
 from bullet_therapy.devices.inputs.base import SimInput
 from bullet_therapy.trials.journal import read_journal
 from bullet_therapy.participant import Cohort
-from bullet_therapy.trials.loop import SAMPLE_COLUMNS, SessionConfig, TrialLoop
+from bullet_therapy.trials.loop import SAMPLE_COLUMNS, TrialLoop
+from bullet_therapy.trials.spec import TrialSpec, session_config
 from bullet_therapy.tasks import Task
 from bullet_therapy.world_interface import World
 
@@ -22,7 +25,9 @@ TASK = dict(name="fake", start_deg=[0, 40, 90], waypoints_deg=[[0, 40, 90], [0, 
 def _loop(recorder=None, **config):
     task = Task(**TASK)
     world = FakeWorld()
-    loop = TrialLoop(task, world, SimInput(Cohort(0).model(1), seed=3), SessionConfig(**config),
+    # a path without clouds, run as a reference task is (the robot moves the arm)
+    config = dataclasses.replace(session_config(TrialSpec(**config), task, None), mode="therapy")
+    loop = TrialLoop(task, world, SimInput(Cohort(0).model(1), seed=3), config,
                      recorder=recorder)
     return loop, world
 
