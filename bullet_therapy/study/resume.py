@@ -9,8 +9,9 @@ whose content is of another trial than its name says, is set aside (``<name>.bro
 (`trial_end.needs_rerun`) is set aside as ``<name>.interrupted`` and redone; one ended by a
 protective stop, a hold limit or a held region is done (kept, never rerun). A valid trial of
 the right name that is not the planned one is kept where it is and the planned trial is not
-run (said in one line). A changed trial option is refused before anything moves, naming it
-(`refuse_changes`, exit 2).
+run (said in one line). A changed trial option (``--seed``, ``--side``, ``--audio``,
+``--calibrate-shoulder``, a task's definition, the participant model, the patients) is refused
+before anything moves, naming it (`refuse_changes`, exit 2).
 """
 
 from __future__ import annotations

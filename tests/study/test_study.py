@@ -204,3 +204,17 @@ def test_trials_handed_out_one_at_a_time_give_the_files_of_one_process(tmp_path)
     timeless = ("finished_at", "wall_s", "sha256")   # the file's bytes hold its start time
     assert {k: {f: v for f, v in e.items() if f not in timeless} for k, e in m1.items()} == \
         {k: {f: v for f, v in e.items() if f not in timeless} for k, e in m2.items()}
+
+
+def test_a_study_spec_checks_itself_when_built(tmp_path):
+    out = str(tmp_path / "s")
+    for changes, word in (({"side": "up"}, "--side"), ({"audio": "simpleaudio"}, "--audio wav"),
+                          ({"participants": 0}, "--participants / --patients"),
+                          ({"participants": 1001}, "--participants 1001"), ({"repetitions": 0}, "--repetitions")):
+        with pytest.raises(UsageError, match=word):
+            StudySpec(**{"participants": 1, "repetitions": 1, "out": out, **changes})
+    assert not (tmp_path / "s").exists()
+    # the command line leaves --participants out with --patients only; auto is no live sound
+    spec = StudySpec(participants=None, patients=2, repetitions=1, out=out, audio="auto")
+    assert (spec.participants, spec.trial_audio, spec.options(["A"])["audio"]) == (0, "none", "none")
+    assert spec.command_line().startswith("bullet-therapy study --participants 0 --patients 2 --repetitions 1")
