@@ -2,9 +2,9 @@
 argparse types, and `spec_from_args`: the one place a parsed command line becomes a
 `TrialSpec` (and a `SpecError`, which names a `TrialSpec` field, the line naming the flag).
 
-Adding a trial option: a `TrialSpec` field (`bullet_therapy.trials.spec`) and its
-``add_argument`` here; an option whose ``dest`` is not the field's name is listed in
-`_FIELD_OF_DEST`.
+Adding a trial option: a `TrialSpec` field (`bullet_therapy.trials.spec`) and its option
+here, whose ``dest`` is the field's name (`spec_from_args` and the error lines read them off
+the parser).
 """
 
 from __future__ import annotations
@@ -100,7 +100,8 @@ def serial_port(text):
 
 
 def add_trial_options(p):
-    """The trial options, added to parser ``p``; returns their argparse actions."""
+    """The trial options, added to parser ``p``; returns their argparse actions (each ``dest``
+    a `TrialSpec` field)."""
     g = p.add_argument_group("trial options")
     actions = []
 
@@ -126,7 +127,7 @@ def add_trial_options(p):
         help="run number in the file name; default: the next free one (never overwrites)")
     opt("--seed", type=nonneg_int, default=0, metavar="N",
         help="seed of the simulated participant and the simulation. Default: 0")
-    opt("--duration", type=positive_float, default=None, metavar="S",
+    opt("--duration", type=positive_float, default=None, metavar="S", dest="duration_s",
         help="trial length in seconds for free mode (tasks run their own path). Default: the path's length")
     opt("--t-s", type=positive_float, default=0.01, metavar="S", dest="t_s",
         help="sampling time of the map and the log, s. Default: 0.01")
@@ -154,17 +155,17 @@ def add_trial_options(p):
              "(functional joint-centre method); the fitted centre is then used everywhere")
     opt("--discomfort-stop", type=level, default=None, metavar="LEVEL",
         help="hold the robot when the input stays at or above LEVEL (0-1) for 0.5 s")
-    opt("--hold-timeout", type=positive_float, default=5.0, metavar="S",
+    opt("--hold-timeout", type=positive_float, default=5.0, metavar="S", dest="hold_timeout_s",
         help="a headless discomfort hold that has held still (backed off) longer than this ends "
              "the trial (saved). Default: 5")
-    opt("--hold-delay", type=nonneg_float, default=None, metavar="S",
+    opt("--hold-delay", type=nonneg_float, default=None, metavar="S", dest="hold_delay_s",
         help="the participant's response delay (their familiarisation's), for --discomfort-stop: "
              "the hold backs off to where the robot was this long before the press reached the "
              "level. Default: 1.4")
     opt("--hold-gain", type=positive_float, default=None, metavar="G",
         help="the participant's press gain at the level (their familiarisation's, "
              "safety.gain_at_level): the level is compared with press / gain. Default: 0.7")
-    opt("--hold-margin", type=nonneg_float, default=None, metavar="S",
+    opt("--hold-margin", type=nonneg_float, default=None, metavar="S", dest="hold_margin_s",
         help="how much further back than one delay the hold goes, s. Default: 1")
     opt("--rom", default=None, metavar="LIMITS",
         help='operator limits narrower than the anatomical ranges, e.g. "SE<=110,PE>=0"')
@@ -179,22 +180,15 @@ def add_trial_options(p):
     return actions
 
 
-#: The trial options whose argparse ``dest`` is not their `TrialSpec` field's name.
-_FIELD_OF_DEST = {"duration": "duration_s", "hold_timeout": "hold_timeout_s", "hold_delay": "hold_delay_s",
-                  "hold_margin": "hold_margin_s"}
-
-
-def _trial_options():
-    """``{TrialSpec field: (argparse dest, flag)}`` of every trial option, read off the parser."""
-    return {_FIELD_OF_DEST.get(a.dest, a.dest): (a.dest, a.option_strings[0])
-            for a in add_trial_options(argparse.ArgumentParser(add_help=False))}
+def trial_flags():
+    """``{TrialSpec field: flag}`` of every trial option, read off the parser."""
+    return {a.dest: a.option_strings[0] for a in add_trial_options(argparse.ArgumentParser(add_help=False))}
 
 
 def flag_message(error):
     """The command line's line for a `SpecError`: its field named by the option that sets it
     (``--t-s: 0.0015: the sampling time ...``); a field no option sets keeps its name."""
-    option = _trial_options().get(error.field)
-    return f"{option[1] if option else error.field}: {error.detail}"
+    return f"{trial_flags().get(error.field, error.field)}: {error.detail}"
 
 
 def spec_from_args(args):
@@ -202,11 +196,11 @@ def spec_from_args(args):
     A value the spec refuses is one line naming the option (`UsageError`)."""
     from ..trials.spec import SpecError, TrialSpec
 
-    values = {field: getattr(args, dest) for field, (dest, _) in _trial_options().items()}
+    values = {field: getattr(args, field) for field in trial_flags()}
     # a headless trial draws no 3-D view
     values["renderer"] = args.renderer if args.command == "gui" else "tiny"
     # in the GUI the operator decides how long a hold may last
-    values["hold_timeout_s"] = args.hold_timeout if args.command == "trial" else None
+    values["hold_timeout_s"] = args.hold_timeout_s if args.command == "trial" else None
     values["strain_map"] = strain_map_checked(args.strain_map)
     try:
         return TrialSpec(**values)

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from bullet_therapy.commands.cli import build_parser
-from bullet_therapy.commands.trial_options import flag_message, spec_from_args
+from bullet_therapy.commands.trial_options import trial_flags, flag_message, spec_from_args
 from bullet_therapy.errors import UsageError
 from bullet_therapy.gui.field_labels import FIELD_LABELS, spec_error_text
 from bullet_therapy.tasks import load_task
@@ -50,6 +50,14 @@ def test_spec_from_args_turns_a_refused_value_into_the_flag_line():
     with pytest.raises(UsageError) as e:
         spec_from_args(args)
     assert not isinstance(e.value, SpecError) and str(e.value).startswith("--participant: 'a_b': ")
+
+
+def test_every_trial_option_is_a_spec_field():
+    # what lets spec_from_args and flag_message read the options off the parser
+    flags = trial_flags()
+    assert set(flags) <= set(TrialSpec.__dataclass_fields__)
+    assert (flags["t_s"], flags["duration_s"], flags["hold_timeout_s"]) == ("--t-s", "--duration", "--hold-timeout")
+    assert set(TrialSpec.__dataclass_fields__) - set(flags) == {"volume", "extra", "hold_gap_s"}   # no option
 
 
 def test_every_option_reaches_its_field():
