@@ -39,7 +39,7 @@ def replay_cohort(task, t, alpha_hat_deg, study_seed=0, participants=10, repetit
 
     Participant ``k`` (1..participants) is ``Cohort(study_seed, population).model(k)``,
     repetition ``r`` is run with ``trial_seed(study_seed, k, task.label, r)``: the models and
-    seeds `bullet_therapy.study.run` gives the same trials. Returns one dict per trial:
+    seeds `bullet_therapy.study.plan` gives the same trials. Returns one dict per trial:
     ``participant``, ``repetition``, ``intensity``, ``reference_intensity``,
     ``intensity_score``, ``delay_s`` and, with ``maps``, ``map``, ``map_score``,
     ``map_score_layer``.

@@ -218,3 +218,24 @@ def test_a_study_spec_checks_itself_when_built(tmp_path):
     spec = StudySpec(participants=None, patients=2, repetitions=1, out=out, audio="auto")
     assert (spec.participants, spec.trial_audio, spec.options(["A"])["audio"]) == (0, "none", "none")
     assert spec.command_line().startswith("bullet-therapy study --participants 0 --patients 2 --repetitions 1")
+
+
+def test_run_study_returns_what_it_did_and_prints_nothing(study, tmp_path, capsys):
+    from bullet_therapy.study.run import StudyResult, run_study
+
+    r, src = study
+    assert r.returncode == 0, r.stderr
+    out = tmp_path / "study"
+    shutil.copytree(src, out)
+    (out / "sub-02" / "sub-02_task-A_run-1.npz").rename(out / "sub-02" / "sub-02_task-A_run-1.npz.bak")
+    (out / "sub-01" / "sub-01_task-A_run-1.npz").write_bytes(b"not a session")
+    reports, notes = [], []
+    result = run_study(StudySpec(participants=2, repetitions=1, tasks="A", out=str(out), seed=7),
+                       progress=lambda done, total: reports.append((done, total)), note=notes.append)
+    assert capsys.readouterr() == ("", "")                       # the command says it, not the library
+    assert isinstance(result, StudyResult) and result.stopped is None and not result.errors
+    assert (result.planned, result.kept, result.occupied, result.pending) == (4, 2, 0, 2)
+    assert sorted(result.ran) == ["sub-01/sub-01_task-A_run-1.npz", "sub-02/sub-02_task-A_run-1.npz"]
+    assert result.who == "2 participant(s)" and result.manifest == out / MANIFEST_NAME
+    assert reports[0] == (2, 4) and reports[-1] == (4, 4)
+    assert len(notes) == 1 and "sub-01_task-A_run-1.npz" in notes[0] and "moved to" in notes[0]
