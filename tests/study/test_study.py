@@ -14,7 +14,10 @@ from bullet_therapy.commands.cli import UsageError
 from bullet_therapy.metrics import mean_std
 from bullet_therapy.participant import Cohort
 from bullet_therapy.storage.session_file import read_session
-from bullet_therapy.study.run import MANIFEST_NAME, StudySpec, plan_study, read_manifest, run_study, trial_seed
+from bullet_therapy.commands.study import study_command
+from bullet_therapy.study.manifest import MANIFEST_NAME, read_manifest
+from bullet_therapy.study.plan import plan_study, trial_seed
+from bullet_therapy.study.spec import StudySpec
 from bullet_therapy.tasks import load_task
 
 from cli_helpers import cli
@@ -114,7 +117,7 @@ def test_resume_keeps_valid_trials_and_redoes_broken_ones(study, tmp_path, capsy
     (out / "sub-02" / "sub-02_task-fam_run-1.npz").unlink()
     args = StudySpec(participants=2, repetitions=1, tasks="A", out=str(out), seed=7, audio="none",
                      side="left", jobs=1)
-    assert run_study(args) == 0
+    assert study_command(args) == 0
     cap = capsys.readouterr()
     notes = [line for line in cap.err.splitlines() if "moved to" in line]
     assert len(notes) == 2 and any("sub-01_task-A_run-1.npz" in n for n in notes)
@@ -130,7 +133,7 @@ def test_resume_keeps_valid_trials_and_redoes_broken_ones(study, tmp_path, capsy
     m = read_manifest(out)
     assert all(e["status"] == "done" for e in m["trials"].values())
     # A second resume has nothing to do.
-    assert run_study(args) == 0
+    assert study_command(args) == 0
     assert "(0 run, 4 kept)" in capsys.readouterr().out
 
 
@@ -148,7 +151,7 @@ def test_resume_with_another_seed_is_refused(study, tmp_path):
 @pytest.mark.parametrize("tasks, word", [("A,nope", "nope"), ("fam,A", "fam"), ("A,A", "task-A")])
 def test_bad_task_lists_are_refused_before_anything_runs(tmp_path, tasks, word):
     with pytest.raises(Exception) as e:
-        run_study(StudySpec(participants=1, repetitions=1, tasks=tasks, out=str(tmp_path / "s"),
+        study_command(StudySpec(participants=1, repetitions=1, tasks=tasks, out=str(tmp_path / "s"),
                             seed=0, audio="none", side="left", jobs=1))
     assert isinstance(e.value, ValueError) and word in str(e.value)
     assert not (tmp_path / "s" / MANIFEST_NAME).exists()
@@ -156,7 +159,7 @@ def test_bad_task_lists_are_refused_before_anything_runs(tmp_path, tasks, word):
 
 def test_live_audio_is_refused_for_a_study(tmp_path):
     with pytest.raises(UsageError, match="--audio wav"):
-        run_study(StudySpec(participants=1, repetitions=1, tasks="A", out=str(tmp_path), seed=0,
+        study_command(StudySpec(participants=1, repetitions=1, tasks="A", out=str(tmp_path), seed=0,
                             audio="simpleaudio", side="left", jobs=1))
 
 
@@ -201,3 +204,38 @@ def test_trials_handed_out_one_at_a_time_give_the_files_of_one_process(tmp_path)
     timeless = ("finished_at", "wall_s", "sha256")   # the file's bytes hold its start time
     assert {k: {f: v for f, v in e.items() if f not in timeless} for k, e in m1.items()} == \
         {k: {f: v for f, v in e.items() if f not in timeless} for k, e in m2.items()}
+
+
+def test_a_study_spec_checks_itself_when_built(tmp_path):
+    out = str(tmp_path / "s")
+    for changes, word in (({"side": "up"}, "--side"), ({"audio": "simpleaudio"}, "--audio wav"),
+                          ({"participants": 0}, "--participants / --patients"),
+                          ({"participants": 1001}, "--participants 1001"), ({"repetitions": 0}, "--repetitions")):
+        with pytest.raises(UsageError, match=word):
+            StudySpec(**{"participants": 1, "repetitions": 1, "out": out, **changes})
+    assert not (tmp_path / "s").exists()
+    # the command line leaves --participants out with --patients only; auto is no live sound
+    spec = StudySpec(participants=None, patients=2, repetitions=1, out=out, audio="auto")
+    assert (spec.participants, spec.trial_audio, spec.options(["A"])["audio"]) == (0, "none", "none")
+    assert spec.command_line().startswith("bullet-therapy study --participants 0 --patients 2 --repetitions 1")
+
+
+def test_run_study_returns_what_it_did_and_prints_nothing(study, tmp_path, capsys):
+    from bullet_therapy.study.run import StudyResult, run_study
+
+    r, src = study
+    assert r.returncode == 0, r.stderr
+    out = tmp_path / "study"
+    shutil.copytree(src, out)
+    (out / "sub-02" / "sub-02_task-A_run-1.npz").rename(out / "sub-02" / "sub-02_task-A_run-1.npz.bak")
+    (out / "sub-01" / "sub-01_task-A_run-1.npz").write_bytes(b"not a session")
+    reports, notes = [], []
+    result = run_study(StudySpec(participants=2, repetitions=1, tasks="A", out=str(out), seed=7),
+                       progress=lambda done, total: reports.append((done, total)), note=notes.append)
+    assert capsys.readouterr() == ("", "")                       # the command says it, not the library
+    assert isinstance(result, StudyResult) and result.stopped is None and not result.errors
+    assert (result.planned, result.kept, result.occupied, result.pending) == (4, 2, 0, 2)
+    assert sorted(result.ran) == ["sub-01/sub-01_task-A_run-1.npz", "sub-02/sub-02_task-A_run-1.npz"]
+    assert result.who == "2 participant(s)" and result.manifest == out / MANIFEST_NAME
+    assert reports[0] == (2, 4) and reports[-1] == (4, 4)
+    assert len(notes) == 1 and "sub-01_task-A_run-1.npz" in notes[0] and "moved to" in notes[0]
