@@ -48,6 +48,7 @@ from .map_view import MapView, Trail, View, colour_top, ppm_bytes
 from .participant_window import ParticipantWindow
 from .protocol import DEFAULT_REPETITIONS, DEFAULT_TASKS, Protocol, set_aside
 from .controller import TrialController
+from .frame_scheduler import TICK_S, FrameScheduler
 from .runner import RateMeter
 from .widgets import InfoPanel, InputBar, Lamp, StripChart, first_sentence, fmt_deg, wrap_to_width
 
@@ -57,10 +58,7 @@ TASK_CHOICES = ("A", "B", "C", "free", "fam")
 INPUT_CHOICES = ("sim", "keyboard", "slider", "serial")
 AUDIO_CHOICES = ("auto", "sounddevice", "simpleaudio", "wav", "none")
 
-TICK_MS = 2               # the after() period of the driver
-FRAME_S = 1.0 / 40        # panels and map: 40 frames a second (>= 30 with margin)
-CAMERA_S = 0.1            # the 3-D view: 10 Hz
-PANEL_S = 0.1             # numbers: 10 Hz
+TICK_MS = round(1000 * TICK_S)   # the after() period of the driver
 CAMERA_SIZE = (320, 240)
 # Samples due within this much are taken now: the sample clock is rounded to the nearest
 # tick instead of always late (half a 10 ms sample).
@@ -110,13 +108,7 @@ class OperatorApp:
         self.hist = deque(maxlen=1200)
         self.frames = RateMeter()
         self.map_puts = RateMeter()
-        self._frame_cost = 0.004
-        self._camera_cost = 0.006
-        self._repaint = {"frame": 0.002, "camera": 0.001, "panel": 0.001}
-        self._after_heavy = None
-        self._next_frame = 0.0
-        self._next_camera = 0.0
-        self._next_panel = 0.0
+        self.scheduler = FrameScheduler(clock=time.perf_counter, tick_s=TICK_MS / 1000.0)
         self._events_shown = 0
         self._bars_value = None
         self._event_clock = None
@@ -519,7 +511,7 @@ class OperatorApp:
         self.map_view.set_note("drawn here as the participant presses")
         if hasattr(self, "participant"):
             self.participant.plot.set_path(waypoints)
-        self._next_frame = 0.0
+        self.scheduler.redraw_soon()
 
     @staticmethod
     def _reference_note(task):
@@ -618,7 +610,7 @@ class OperatorApp:
         elif choice != "reference" and self._held_note is None:
             self._held_note = getattr(self.ref_view, "_note", "")
             self.ref_view.set_note("")
-        self._next_frame = 0.0
+        self.scheduler.redraw_soon()
 
     def _second_map(self, dmap, reference):
         if self.strain is None:
@@ -634,7 +626,7 @@ class OperatorApp:
         self.ar_label.configure(text=f"{ar:g} deg")
         self.pe_label.configure(text=f"{pe:g} deg")
         self.view = View(self.var_view.get(), ar, pe)
-        self._next_frame = 0.0
+        self.scheduler.redraw_soon()
 
     def _set_status(self, text):
         self.status.configure(text=text)
@@ -827,7 +819,7 @@ class OperatorApp:
         # The first beep was scheduled at t = 0 when the trial began: binding session time 0
         # to the wall clock now plays it, and every one after it, on time.
         self.ctl.go()
-        self._next_frame = self._next_camera = self._next_panel = 0.0
+        self.scheduler.restart()
         return True
 
     def _open_audio(self, spec):
@@ -1344,16 +1336,8 @@ class OperatorApp:
             self._tick_id = self.root.after(TICK_MS, self._tick)
 
     def _tick_body(self):
-        clock = time.perf_counter
-        d = self.driver
-        start = clock()
-        if self._after_heavy is not None:
-            # Tk repaints the canvases between our ticks: learn how long that takes after a
-            # frame or a 3-D view, so the physics can run that much ahead before the next one.
-            kind, end = self._after_heavy
-            gap = max(start - end - TICK_MS / 1000.0, 0.0)
-            self._repaint[kind] = 0.8 * self._repaint[kind] + 0.2 * min(gap, 0.05)
-            self._after_heavy = None
+        sched, d = self.scheduler, self.driver
+        sched.tick_started()
         if d is not None:
             ran, over = self.ctl.tick(lookahead_s=LOOKAHEAD_S)
             if over and self.state in ("running", "paused"):
@@ -1367,32 +1351,15 @@ class OperatorApp:
                     self._bars_value = i
                     self.op_bar.set(i)
                     self.participant.bar.set(i)
-        now = clock()
-        if now >= self._next_frame:
-            if d is not None:
-                d.tick(lookahead_s=LOOKAHEAD_S + self._frame_cost + self._repaint["frame"])
-            t0 = clock()
-            self._draw_frame()
-            t1 = clock()
-            self._frame_cost = 0.8 * self._frame_cost + 0.2 * (t1 - t0)
-            self._next_frame = max(self._next_frame + FRAME_S, t0 + FRAME_S / 2)
-            self._after_heavy = ("frame", t1)
-        elif d is not None and now >= self._next_camera:
-            if self.var_camera.get():
-                d.tick(lookahead_s=LOOKAHEAD_S + self._camera_cost + self._repaint["camera"])
-                t0 = clock()
-                self._draw_camera()
-                t1 = clock()
-                self._camera_cost = 0.8 * self._camera_cost + 0.2 * (t1 - t0)
-                self._after_heavy = ("camera", t1)
-            self._next_camera = max(self._next_camera + CAMERA_S, now + CAMERA_S / 2)
-        elif now >= self._next_panel:
-            if d is not None:
-                d.tick(lookahead_s=LOOKAHEAD_S)
-            t0 = clock()
-            self._draw_panels()
-            self._next_panel = max(self._next_panel + PANEL_S, now + PANEL_S / 2)
-            self._after_heavy = ("panel", clock())
+        kind = sched.due(physics=d is not None, camera_on=self.var_camera.get())
+        if kind is None:
+            return
+        if d is not None:
+            d.tick(lookahead_s=LOOKAHEAD_S + sched.lead(kind))
+        draw = {"frame": self._draw_frame, "camera": self._draw_camera, "panel": self._draw_panels}[kind]
+        t0 = sched.clock()
+        draw()
+        sched.drawn(kind, t0, sched.clock())
 
     def _internal_error(self):
         text = traceback.format_exc()
@@ -1576,7 +1543,7 @@ class OperatorApp:
                 "physics lag": (f"{1000 * now_lag:.1f} ms now, {1000 * worst:.1f} max" if running
                                 else f"{1000 * worst:.1f} ms max in the trial"),
                 "redraw": f"{self.frames.rate():.0f} fps, map {self.map_puts.rate():.0f}/s",
-                "3-D view": (f"{loop.world.renderer}, {1000 * self._camera_cost:.1f} ms a frame at 10 Hz"
+                "3-D view": (f"{loop.world.renderer}, {1000 * self.scheduler.cost['camera']:.1f} ms a frame at 10 Hz"
                              if self.var_camera.get() else "off"),
             })
         res = loop.map.resolution_deg
