@@ -93,7 +93,7 @@ def make_app(argv):
 
 def run_trial(task, seconds, out_dir, camera=True):
     app = make_app(["--task", task, "--input", "sim", "--audio", "none", "--out", out_dir])
-    app.var_camera.set(camera)
+    app.setup.var_camera.set(camera)
     app.pump(0.3)
     app.start_trial()
     if app.state != "running":
@@ -109,12 +109,12 @@ def run_trial(task, seconds, out_dir, camera=True):
             flush(lp)
             flush_times.append(time.perf_counter() - t0)
         recorder.flush = timed_flush
-    frames0, puts0, wall0 = app.frames.count, app.map_view.image_puts, time.perf_counter()
+    frames0, puts0, wall0 = app.frames.count, app.maps.map_view.image_puts, time.perf_counter()
     app.pump(seconds + 5, until=lambda: loop.t >= seconds or loop.done)
     wall = time.perf_counter() - wall0
     stats = app.driver.stats.summary()
     stats["fps"] = (app.frames.count - frames0) / wall
-    stats["map_puts_per_s"] = (app.map_view.image_puts - puts0) / wall
+    stats["map_puts_per_s"] = (app.maps.map_view.image_puts - puts0) / wall
     stats["session_s"] = loop.t
     stats["wall_s"] = wall
     stats["camera_ms"] = 1000 * app.scheduler.cost["camera"] if camera else float("nan")
@@ -129,7 +129,7 @@ def run_trial(task, seconds, out_dir, camera=True):
 def run_latency(task, seconds, out_dir, camera=True, seed=1):
     """Slider changes injected at random moments; time until the bar shows them."""
     app = make_app(["--task", task, "--input", "slider", "--audio", "none", "--out", out_dir])
-    app.var_camera.set(camera)
+    app.setup.var_camera.set(camera)
     app.pump(0.3)
     app.start_trial()
     if app.state != "running":

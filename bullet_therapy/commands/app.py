@@ -90,8 +90,11 @@ def run_gui(spec, autostart=False):
         return run_trial(spec)
     from .. import gui
 
+    def say(text, stream):       # the window's lines for the terminal, as they happen
+        print(text, file=sys.stderr if stream == "stderr" else sys.stdout, flush=True)
+
     try:
-        return gui.run(spec, autostart=autostart)
+        return gui.run(spec, autostart=autostart, say=say)
     except gui.NoDisplay as e:
         _no_window_for(spec.input, str(e))
         print(f"bullet-therapy: cannot open a window ({e}): running a headless demo trial instead",

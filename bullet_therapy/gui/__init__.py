@@ -4,7 +4,10 @@
 
 - `operator_window.OperatorApp`: the operator's window (set-up, the map being drawn and
   the task's reference map, live panels, the 3-D view, Start / Pause / End trial / Save and the
-  protective STOP) and the controller of the trial;
+  protective STOP), coordinating its parts: `header`, `setup_panel`, `compare_panel`,
+  `protocol_panel` (the study protocol; its steps are `protocol`'s), `maps_panel`,
+  `live_panel`, `input_bridge` (events to the trial's input), `frame_scheduler` (when to
+  redraw, Tk-free) and `recovery_offer`; the trial itself is `controller`'s;
 - `participant_window.ParticipantWindow`: the participant's monitor (their input, their
   shoulder state and the robot's path; never the map);
 - `runner.RealtimeDriver`: the session loop paced to the wall clock from Tk's ``after()``;
@@ -25,9 +28,14 @@ class NoDisplay(RuntimeError):
 
 
 
-def run(spec, autostart=False):
+def run(spec, autostart=False, say=None):
     """Open the windows for the `bullet_therapy.trials.trial.TrialSpec` ``spec`` (the set-up starts
     from it) and run until they close.
+
+    ``say(text, stream)`` (``stream`` "stdout" or "stderr") gets, as they happen, the lines for
+    the terminal: each saved file's summary line (stdout); with ``autostart``, which shows no
+    dialogs, what a dialog would say; the audio's fallback; an internal error's traceback; the
+    file saved after a signal. The window prints nothing itself: the command prints these.
 
     Returns the exit status: 0 after Ctrl+Q or a closed window (every trial saved), 2 when
     ``autostart`` could not start the trial (bad task, unreachable path, no board), 4 when a
@@ -42,5 +50,5 @@ def run(spec, autostart=False):
         raise NoDisplay(str(e).splitlines()[0] if str(e) else type(e).__name__) from None
     from .operator_window import OperatorApp
 
-    app_ = OperatorApp(spec, root=root, autostart=autostart)
+    app_ = OperatorApp(spec, root=root, autostart=autostart, say=say)
     return app_.run()

@@ -130,3 +130,23 @@ class ParticipantWindow(tk.Toplevel):
             self._shown["msg"] = (text, detail, colour)
             self.message.configure(text=text, fg=colour)
             self.detail.configure(text=detail)
+
+    def follow(self, loop, state, phase):
+        """The message for where the trial is (``state``: the operator window's, "running"
+        or "paused"; other states keep the message they set; ``phase``: the task's now)."""
+        if state == "running":
+            fam = loop.task.familiarisation
+            if fam is not None:
+                if loop.last.get("t", 0.0) < fam.explore_s:
+                    self.set_message("Try the button", "The beeps follow your press: "
+                                     "press harder, they come faster.")
+                else:
+                    self.set_message("Press what you hear", "Match the button to the beep rate.")
+            elif loop.status()["holding"]:
+                self.set_message("The robot is holding", "It waits until the discomfort has passed.")
+            else:
+                text = ("Relax: the robot moves your arm" if loop.config.mode == "therapy"
+                        else "Move your arm; press when it is uncomfortable")
+                self.set_message(text, f"movement {phase} of {loop.task.n_phases}" if phase else "")
+        elif state == "paused":
+            self.set_message("Paused", "The robot holds your arm still.")

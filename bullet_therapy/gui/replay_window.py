@@ -17,6 +17,7 @@ from ..analysis.replay import Replay
 from ..storage.strain_map import SECOND_VIEWS, StrainViews
 
 from .map_view import MapView, Trail, View
+from .maps_panel import second_map_choice
 from .widgets import InputBar, StripChart
 
 SPEEDS = (0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0)
@@ -77,13 +78,7 @@ class ReplayWindow:
             v.set_path(path)
         self.var_second = tk.StringVar(self.root, "reference")
         if self.strain is not None:
-            sv = ttk.Frame(top)
-            sv.pack(fill="x")
-            ttk.Label(sv, text="Right-hand map:").pack(side="left", padx=(0, 4))
-            for text, choice in (("reference", "reference"), (SECOND_VIEWS["strain"], "strain"),
-                                 ("combined", "combined")):
-                ttk.Radiobutton(sv, text=text, value=choice, variable=self.var_second,
-                                command=self._second_changed).pack(side="left", padx=(0, 8))
+            second_map_choice(top, self.var_second, self._second_changed)
         low = ttk.Frame(top)
         low.pack(fill="x")
         self.bar = InputBar(low, orient="horizontal", length=260, thickness=30)

@@ -16,11 +16,34 @@ from tkinter import ttk
 
 from .map_view import colour_hex
 
-__all__ = ["InputBar", "StripChart", "Lamp", "InfoPanel", "SpringSlider", "INPUT_COLOUR",
+__all__ = ["apply_styles", "InputBar", "StripChart", "Lamp", "InfoPanel", "SpringSlider", "INPUT_COLOUR",
            "REFERENCE_COLOUR", "wrap_to_width", "first_sentence", "half_width"]
 
 INPUT_COLOUR = "#e8590c"       # the participant's input i(t) in the strip chart
 REFERENCE_COLOUR = "#1c7ed6"   # the reference intensity i_ref
+
+
+def apply_styles(root):
+    """The ttk styles of the operator's window (its labels, buttons and sections)."""
+    st = ttk.Style(root)
+    try:
+        st.theme_use("clam")
+    except tk.TclError:
+        pass
+    st.configure(".", font=("DejaVu Sans", 10))
+    st.configure("Key.TLabel", foreground="#495057")
+    st.configure("Value.TLabel", font=("DejaVu Sans Mono", 10))
+    st.configure("Warn.TLabel", font=("DejaVu Sans Mono", 10, "bold"), foreground="#c92a2a")
+    st.configure("Ok.TLabel", font=("DejaVu Sans Mono", 10, "bold"), foreground="#2b8a3e")
+    st.configure("Head.TLabel", font=("DejaVu Sans", 14, "bold"))
+    st.configure("Sub.TLabel", font=("DejaVu Sans", 10), foreground="#495057")
+    st.configure("Big.TButton", font=("DejaVu Sans", 11, "bold"), padding=(10, 6))
+    # Start during a protocol's break: the one thing to press next
+    st.configure("Next.TButton", font=("DejaVu Sans", 11, "bold"), padding=(10, 6),
+                 background="#6741d9", foreground="#ffffff")
+    st.map("Next.TButton", background=[("active", "#5f3dc4"), ("disabled", "#dee2e6")],
+           foreground=[("disabled", "#868e96")])
+    st.configure("Section.TLabelframe.Label", font=("DejaVu Sans", 10, "bold"))
 
 
 class InputBar(tk.Canvas):

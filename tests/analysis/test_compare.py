@@ -187,17 +187,17 @@ def test_the_operator_window_compares_with_the_last_session(xdisplay, tmp_path):
     app = OperatorApp(spec_from_args(args), root=tk.Tk(className="bullet_therapy"))
     try:
         app.pump(0.2)
-        assert str(app.btn_compare.cget("state")) == "disabled"      # no earlier session yet
+        assert str(app.compare.button.cget("state")) == "disabled"      # no earlier session yet
         session(runs / "sub-01_task-A_run-2.npz", np.maximum(cloud((0, 28, 88), 0.5), cloud((0, 48, 88), 0.8)),
                 run=2, started="2026-01-08T09:00:00+00:00")
-        app._refresh_controls()
-        assert str(app.btn_compare.cget("state")) == "normal"
-        press_button(app, app.btn_compare)
+        app.refresh_controls()
+        assert str(app.compare.button.cget("state")) == "normal"
+        press_button(app, app.compare.button)
         app.pump(0.3)
         text = app.status.cget("text")
         assert text.startswith("sub-01 task-A run-1 -> run-2: peak +0.30") and "rose in" in text
-        assert app.compare_result.overall.n_rose > 0 and app.compare_result.overall.n_fell == 0
-        assert app.compare_window.winfo_exists() and app._compare_photo.width() > 300
+        assert app.compare.result.overall.n_rose > 0 and app.compare.result.overall.n_fell == 0
+        assert app.compare.window.winfo_exists() and app.compare.photo.width() > 300
         assert (runs / "compare_sub-01_task-A_run-2" / "compare.png").exists()
     finally:
         if not app.closed:

@@ -64,18 +64,18 @@ def test_autostart_sim_map_grows_then_escape_stops_and_ctrl_q_saves(xdisplay, tm
         assert app.pump(10, until=lambda: app.state == "running"), app.last_error
         loop = app.loop
         app.pump(0.5)
-        before = app.map_view.image_array().copy()
+        before = app.maps.map_view.image_array().copy()
         assert before.shape[0] > 100 and before.shape[1] > 100
         # the simulated participant hears the beeps speed up and presses: the map grows
         assert app.pump(8, until=lambda: float(loop.map.values.max()) > 0.15)
         app.pump(0.3)
-        after = app.map_view.image_array()
+        after = app.maps.map_view.image_array()
         assert before.shape == after.shape
         changed = np.any(before != after, axis=2).mean()
         assert changed > 0.002, f"only {changed:.2%} of the map's pixels changed"
-        assert app.map_view.image_puts >= 2
+        assert app.maps.map_view.image_puts >= 2
         # the reference map beside it shows the task's cloud, the participant window never a map
-        assert app.ref_view.image_array().max() > 200
+        assert app.maps.ref_view.image_array().max() > 200
         def widgets(w):
             yield w
             for c in w.winfo_children():
@@ -91,10 +91,10 @@ def test_autostart_sim_map_grows_then_escape_stops_and_ctrl_q_saves(xdisplay, tm
         assert app.frames.rate() >= 30
         # views: maximum over AR, then the cross-section (AR x SE axes)
         for mode in ("max", "section", "layer"):
-            app.var_view.set(mode)
-            app._view_changed()
+            app.maps.var_view.set(mode)
+            app.maps.view_changed()
             app.pump(0.15)
-            assert app.map_view.x_axis.index == (0 if mode == "section" else 1)
+            assert app.maps.map_view.x_axis.index == (0 if mode == "section" else 1)
         shot(app, "sim_running")
 
         # Escape in the operator window: protective stop, robot compliant, data saved
@@ -128,7 +128,7 @@ def test_slider_start_button_pause_and_participant_escape(xdisplay, tmp_path, ne
                "--participant", "P7")
     try:
         assert app.state == "idle"
-        press_button(app, app.btn_start)            # Start, clicked
+        press_button(app, app.header.btn_start)            # Start, clicked
         assert app.pump(10, until=lambda: app.state == "running"), app.last_error
         loop = app.loop
         assert loop.source.name == "slider"
@@ -144,19 +144,19 @@ def test_slider_start_button_pause_and_participant_escape(xdisplay, tmp_path, ne
         latency = app.participant.bar.drawn_at - t_in
         assert latency < 0.05, f"input reached the screen after {1000 * latency:.0f} ms"
         assert abs(loop.last["intensity"] - 0.7) < 0.02
-        assert abs(app.op_bar.drawn_value - 0.7) < 0.02
+        assert abs(app.strip.op_bar.drawn_value - 0.7) < 0.02
         app.pump(0.5)
         shot(app, "slider_pressed")
         slider.event_generate("<ButtonRelease-1>", x=x, y=int(slider.y_of(0.7)))
         assert app.pump(0.5, until=lambda: loop.last["intensity"] == 0.0)    # spring return
 
         # Pause holds the arm and stops the session clock; Resume goes on
-        press_button(app, app.btn_pause)
+        press_button(app, app.header.btn_pause)
         assert app.state == "paused" and loop.paused and loop.world.mode == "hold"
         k = loop.k
         app.pump(0.5)
         assert loop.k == k
-        press_button(app, app.btn_pause)
+        press_button(app, app.header.btn_pause)
         assert app.state == "running" and not loop.paused
         assert app.pump(1.0, until=lambda: loop.k > k + 20)
 
@@ -385,8 +385,8 @@ def test_the_3d_view_drawn_by_egl_says_so_in_the_timing_panel(xdisplay, tmp_path
         assert app.pump(10, until=lambda: app.state == "running"), app.last_error
         assert app.loop.world.renderer.startswith("OpenGL (EGL, ")
         app.pump(1.0)
-        assert app.panel_timing.get("3-D view").startswith("OpenGL (EGL, ")
-        photo = app._camera_photo
+        assert app.live.panel_timing.get("3-D view").startswith("OpenGL (EGL, ")
+        photo = app.live.camera_photo
         data = app.root.tk.call(photo.name, "data", "-format", "ppm")
         data = data.encode("latin-1") if isinstance(data, str) else data
         img = np.frombuffer(data.split(b"\n", 3)[3], np.uint8)[: photo.width() * photo.height() * 3]
@@ -410,7 +410,7 @@ def test_a_simulated_patient_in_the_gui_with_the_shoulder_calibrated_first(xdisp
     app = _app(tmp_path, "--task", near_task, "--patient", str(pfile), "--gh-offset-mm", "0,15,0",
                "--calibrate-shoulder", "--autostart")
     try:
-        assert app.var_calibrate.get()
+        assert app.setup.var_calibrate.get()
         assert app.pump(20, until=lambda: app.state == "running"), app.last_error
         world = app.loop.world
         assert world.gh_calibration is not None

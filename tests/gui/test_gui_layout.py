@@ -150,28 +150,28 @@ def test_nothing_is_clipped_at_1600x1000_and_the_events_show_five_rows(xdisplay,
         assert (app.root.winfo_screenwidth(), app.root.winfo_screenheight()) == (1600, 1000)
         assert (app.root.winfo_width(), app.root.winfo_height()) == (1560, 980)
         # the description's whole first sentence, not the second
-        assert app.task_desc.cget("text").endswith("through a cloud.")
+        assert app.setup.task_desc.cget("text").endswith("through a cloud.")
         assert _clipped(app.root) == []
-        assert _rows_shown(app.events_list) >= 5
+        assert _rows_shown(app.strip.events_list) >= 5
         # a long task description wraps onto more lines and still fits
-        app.var_task.set("C")
-        app._task_selected()
+        app.setup.var_task.set("C")
+        app.setup.task_selected()
         app.pump(0.3)
-        assert "phase 3)." in app.task_desc.cget("text")
+        assert "phase 3)." in app.setup.task_desc.cget("text")
         assert _clipped(app.root) == []
-        assert _rows_shown(app.events_list) >= 5
-        app.var_task.set("file")
-        app._task_selected()
+        assert _rows_shown(app.strip.events_list) >= 5
+        app.setup.var_task.set("file")
+        app.setup.task_selected()
 
         app.start_trial()
         assert app.pump(10, until=lambda: app.state == "running"), app.last_error
         app.pump(2.0)                    # the panels, the timing and the map note filled in
-        assert app.panel_timing.get("3-D view") != "-"
+        assert app.live.panel_timing.get("3-D view") != "-"
         assert _clipped(app.root) == []
-        assert _rows_shown(app.events_list) >= 5
+        assert _rows_shown(app.strip.events_list) >= 5
         # one colour scale for both maps, said on the bar
-        assert app.ref_view.top == app.map_view.top
-        assert app.ref_view.itemcget("caption", "text") == f"discomfort (0 - {app.map_view.top:g})"
+        assert app.maps.ref_view.top == app.maps.map_view.top
+        assert app.maps.ref_view.itemcget("caption", "text") == f"discomfort (0 - {app.maps.map_view.top:g})"
         shot(app, "layout_running")
     finally:
         app.quit()

@@ -63,30 +63,31 @@ def _app(tmp_path, *argv):
 
 def _wait_for_break(app, timeout=20.0):
     """Pump until the protocol's step is over: a break, or the protocol's end."""
-    assert app.pump(timeout, until=lambda: app.protocol_phase == "break" or app.protocol is None), \
-        (app.state, app.protocol_phase, app.last_error)
+    study = app.protocol_panel
+    assert app.pump(timeout, until=lambda: study.phase == "break" or study.protocol is None), \
+        (app.state, study.phase, app.last_error)
     app.pump(0.05)
 
 
 def _check_break(app, step, done, total):
     """The break state on both windows: what is next, how far, Start waits."""
-    assert app.protocol_phase == "break" and app.state == "ended" and app.saved_path is not None
-    assert app.state_badge.cget("text") == "BREAK"
+    assert app.protocol_panel.phase == "break" and app.state == "ended" and app.saved_path is not None
+    assert app.header.state_badge.cget("text") == "BREAK"
     what = step.describe()
-    assert app.head_title.cget("text") == f"Break. Next: {what}"
-    assert f"Steps done: {done} of {total}" in app.head_sub.cget("text")
+    assert app.header.title.cget("text") == f"Break. Next: {what}"
+    assert f"Steps done: {done} of {total}" in app.header.sub.cget("text")
     status = app.status.cget("text")
     assert f"Break. Next: {what} \N{EM DASH} press Start when the participant is ready" in status
     assert f"({done} of {total} steps done)" in status
     assert app.participant.message.cget("text").startswith("Break")
     assert f"{done} of {total} done" in app.participant.detail.cget("text")
     # the next task and run are pre-selected in the set-up column, and fixed there
-    assert app.var_task.get() == "file" and app.task_file == step.task
-    assert app.var_run.get() == str(step.run)
-    assert str(app.btn_start.cget("state")) == "normal"
-    assert str(app.w_task.cget("state")) == "disabled" and str(app.w_run.cget("state")) == "disabled"
+    assert app.setup.var_task.get() == "file" and app.setup.task_file == step.task
+    assert app.setup.var_run.get() == str(step.run)
+    assert str(app.header.btn_start.cget("state")) == "normal"
+    assert str(app.setup.w_task.cget("state")) == "disabled" and str(app.setup.w_run.cget("state")) == "disabled"
     app.pump(0.3)       # a break lasts: nothing starts by itself, the header stays
-    assert app.protocol_phase == "break" and app.head_title.cget("text") == f"Break. Next: {what}"
+    assert app.protocol_panel.phase == "break" and app.header.title.cget("text") == f"Break. Next: {what}"
 
 
 # ----------------------------------------------------------------------------- tests
@@ -123,7 +124,7 @@ def test_a_file_that_does_not_read_back_is_set_aside_and_redone(tmp_path, short_
 
 def test_whole_protocol_with_breaks_then_resume_after_reopening(xdisplay, tmp_path, short_tasks,
                                                                 monkeypatch):
-    import bullet_therapy.gui.operator_window as operator_window
+    import bullet_therapy.gui.protocol_panel as protocol_panel
     from bullet_therapy.analysis.analyze import analyze
     from bullet_therapy.storage.session_file import read_session
 
@@ -136,12 +137,12 @@ def test_whole_protocol_with_breaks_then_resume_after_reopening(xdisplay, tmp_pa
     app = _app(tmp_path)
     try:
         app.pump(0.3)
-        assert app.start_protocol(tasks=tasks, repetitions=2, participant="P1")
-        p = app.protocol
+        assert app.protocol_panel.start(tasks=tasks, repetitions=2, participant="P1")
+        p = app.protocol_panel.protocol
         assert [s.path.name for s in p.steps] == expected
         assert app.state == "running" and app.loop.task.label == "fam"
-        assert str(app.btn_protocol_stop.cget("state")) == "normal"
-        assert str(app.w_participant.cget("state")) == "disabled"
+        assert str(app.protocol_panel.btn_stop.cget("state")) == "normal"
+        assert str(app.setup.w_participant.cget("state")) == "disabled"
         for k in (1, 2, 3):                               # fam, up 1, up 2: a break after each
             _wait_for_break(app)
             _check_break(app, p.steps[k], k, 5)
@@ -150,12 +151,12 @@ def test_whole_protocol_with_breaks_then_resume_after_reopening(xdisplay, tmp_pa
                 shot(app, "protocol_break")
             if k < 3:
                 if k == 1:
-                    press_button(app, app.btn_start)    # Start, clicked
+                    press_button(app, app.header.btn_start)    # Start, clicked
                 else:
-                    app.btn_start.invoke()
-                assert app.state == "running" and app.protocol_phase == "trial"
+                    app.header.btn_start.invoke()
+                assert app.state == "running" and app.protocol_panel.phase == "trial"
                 assert app.loop.task.label == p.steps[k].label and app.loop.config.run == p.steps[k].run
-        assert [(d, s.index) for d, s in app.protocol_breaks] == [(1, 2), (2, 3), (3, 4)]
+        assert [(d, s.index) for d, s in app.protocol_panel.breaks] == [(1, 2), (2, 3), (3, 4)]
         app.quit()                                        # the window closes during a break
     finally:
         if not app.closed:
@@ -165,28 +166,28 @@ def test_whole_protocol_with_breaks_then_resume_after_reopening(xdisplay, tmp_pa
     # Re-opened: the three done steps are kept, the protocol goes on at down 1. This time
     # through the window's own controls (the button's task list made the short one).
     mtimes = {f.name: f.stat().st_mtime_ns for f in sub.glob("*.npz")}
-    monkeypatch.setattr(operator_window, "DEFAULT_TASKS", tasks)
+    monkeypatch.setattr(protocol_panel, "DEFAULT_TASKS", tasks)
     app = _app(tmp_path)
     try:
         app.pump(0.3)
-        app.var_participant.set("P1")
-        app.var_repetitions.set("2")
-        press_button(app, app.btn_protocol)              # "Start protocol", clicked
-        assert app.protocol is not None and app.state == "running", app.last_error
+        app.setup.var_participant.set("P1")
+        app.protocol_panel.var_repetitions.set("2")
+        press_button(app, app.protocol_panel.btn_start)              # "Start protocol", clicked
+        assert app.protocol_panel.protocol is not None and app.state == "running", app.last_error
         assert app.loop.task.label == "down" and app.loop.config.run == 1
         assert "resumed: 3 of 5 steps done already, their files kept" in app.status.cget("text")
-        assert "resumed: 3 of 5" in app.protocol_label.cget("text")
+        assert "resumed: 3 of 5" in app.protocol_panel.label.cget("text")
         _wait_for_break(app)
-        _check_break(app, app.protocol.steps[4], 4, 5)
-        app.btn_start.invoke()
+        _check_break(app, app.protocol_panel.protocol.steps[4], 4, 5)
+        app.header.btn_start.invoke()
         _wait_for_break(app)
-        assert app.protocol is None and app.protocol_outcome == "complete"
-        assert app.state_badge.cget("text") == "COMPLETE"
-        assert app.head_title.cget("text") == "Protocol complete: sub-P1, all 5 steps"
+        assert app.protocol_panel.protocol is None and app.protocol_panel.outcome == "complete"
+        assert app.header.state_badge.cget("text") == "COMPLETE"
+        assert app.header.title.cget("text") == "Protocol complete: sub-P1, all 5 steps"
         assert app.participant.message.cget("text") == "All done. Thank you!"
-        assert [(d, s.index) for d, s in app.protocol_breaks] == [(4, 5)]
+        assert [(d, s.index) for d, s in app.protocol_panel.breaks] == [(4, 5)]
         # once complete, starting it again runs nothing
-        assert not app.start_protocol(tasks=tasks, repetitions=2, participant="P1")
+        assert not app.protocol_panel.start(tasks=tasks, repetitions=2, participant="P1")
         assert "complete already" in app.status.cget("text")
         app.quit()
     finally:
@@ -232,7 +233,7 @@ def test_protective_stop_in_a_step_asks_to_repeat_it_or_go_on(xdisplay, tmp_path
     app = _app(tmp_path)
     try:
         app.pump(0.3)
-        assert app.start_protocol(tasks=(fam, up), repetitions=1, participant="P3")
+        assert app.protocol_panel.start(tasks=(fam, up), repetitions=1, participant="P3")
         assert app.pump(5, until=lambda: app.loop.k > 50)
         app.root.focus_force()
         app.root.update()
@@ -244,17 +245,17 @@ def test_protective_stop_in_a_step_asks_to_repeat_it_or_go_on(xdisplay, tmp_path
         stopped = sub / "sub-P3_task-fam_run-1.npz.stopped"
         assert stopped.exists() and not (sub / "sub-P3_task-fam_run-1.npz").exists()
         assert "protective_stop" in [e["kind"] for e in read_session(stopped).events]
-        assert app.head_title.cget("text") == "Break. Next: familiarisation (task fam)"
+        assert app.header.title.cget("text") == "Break. Next: familiarisation (task fam)"
         assert "kept as sub-P3_task-fam_run-1.npz.stopped" in app.status.cget("text")
-        app.btn_start.invoke()
+        app.header.btn_start.invoke()
         _wait_for_break(app)                               # fam done in full this time
-        assert app.head_title.cget("text") == "Break. Next: task up, repetition 1 of 1"
-        app.btn_start.invoke()
+        assert app.header.title.cget("text") == "Break. Next: task up, repetition 1 of 1"
+        app.header.btn_start.invoke()
         assert app.pump(5, until=lambda: app.loop.k > 50)
         app.protective_stop()                              # the STOP button, during up
         _wait_for_break(app)
         # go on: the stopped trial counts as the step; the protocol is complete
-        assert len(asked) == 2 and app.protocol is None and app.protocol_outcome == "complete"
+        assert len(asked) == 2 and app.protocol_panel.protocol is None and app.protocol_panel.outcome == "complete"
         s = read_session(sub / "sub-P3_task-up_run-1.npz")
         assert "protective_stop" in [e["kind"] for e in s.events]
         app.quit()
@@ -276,20 +277,20 @@ def test_with_autostart_a_protective_stop_ends_the_protocol_without_a_dialog(
     fam, up, _ = short_tasks
     app = _app(tmp_path, "--autostart", "--task", up)
     try:
-        assert app.start_protocol(tasks=(fam, up), repetitions=3, participant="P4")
+        assert app.protocol_panel.start(tasks=(fam, up), repetitions=3, participant="P4")
         assert app.pump(5, until=lambda: app.loop.k > 50)
         assert app.loop.task.label == "fam"               # --autostart's own trial did not start
         app.protective_stop()
         app.pump(0.2)
-        assert app.protocol is None and app.protocol_outcome.startswith("stopped: protective stop")
-        assert "Protocol stopped: sub-P4, 1 of 4 steps done" == app.head_title.cget("text")
+        assert app.protocol_panel.protocol is None and app.protocol_panel.outcome.startswith("stopped: protective stop")
+        assert "Protocol stopped: sub-P4, 1 of 4 steps done" == app.header.title.cget("text")
         assert app.participant.message.cget("text") == "STOPPED"     # the robot let go: say so
-        assert app.state == "ended" and str(app.btn_protocol.cget("state")) == "normal"
+        assert app.state == "ended" and str(app.protocol_panel.btn_start.cget("state")) == "normal"
         # Stop protocol keeps the files; re-opening resumes after them
-        assert app.start_protocol(tasks=(fam, up), repetitions=3, participant="P4")
+        assert app.protocol_panel.start(tasks=(fam, up), repetitions=3, participant="P4")
         assert app.loop.task.label == "up" and app.loop.config.run == 1
-        app.stop_protocol()                                # during a step: it is ended and saved
-        assert app.protocol is None and app.protocol_outcome == "stopped: by the operator"
+        app.protocol_panel.stop()                                # during a step: it is ended and saved
+        assert app.protocol_panel.protocol is None and app.protocol_panel.outcome == "stopped: by the operator"
         app.quit()
     finally:
         if not app.closed:

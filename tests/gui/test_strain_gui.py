@@ -41,23 +41,23 @@ def test_operator_window_shows_the_strain_spike_and_the_combined_map(xdisplay, t
     app = OperatorApp(spec_from_args(args), root=tk.Tk(className="bullet_therapy"))
     try:
         app.pump(0.5)
-        app.show_second("strain")
+        app.maps.show_second("strain")
         app.pump(0.3)
-        img = app.ref_view.image_array()
-        assert app.ref_view._title == "strain map (normalised)"
+        img = app.maps.ref_view.image_array()
+        assert app.maps.ref_view._title == "strain map (normalised)"
         lit = _bright(img)
         assert 0 < lit.mean() < 0.2, lit.mean()       # the spike, not a blank or full plot
         # the brightest pixel is near PE 40, SE 88 (the plot spans PE -20..160, SE 0..144)
         h, w = lit.shape
         y, x = np.unravel_index(np.argmax(img.astype(int).sum(axis=2)), (h, w))
         assert abs(-20 + (x + 0.5) * 180 / w - 40) < 6 and abs(144 - (y + 0.5) * 144 / h - 88) < 6
-        app.show_second("combined")
+        app.maps.show_second("combined")
         app.pump(0.2)
-        assert np.array_equal(_bright(app.ref_view.image_array()), lit)   # no trial yet: the strain
+        assert np.array_equal(_bright(app.maps.ref_view.image_array()), lit)   # no trial yet: the strain
         shot(app, "strain_map")
-        app.show_second("reference")
+        app.maps.show_second("reference")
         app.pump(0.2)
-        assert not _bright(app.ref_view.image_array()).any()              # free mode: no reference
+        assert not _bright(app.maps.ref_view.image_array()).any()              # free mode: no reference
     finally:
         app.quit()
 
@@ -108,13 +108,13 @@ def test_a_running_trial_draws_the_combined_map(xdisplay, tmp_path):
     app = OperatorApp(spec_from_args(args), root=tk.Tk(className="bullet_therapy"), autostart=True)
     try:
         assert app.pump(10, until=lambda: app.state == "running"), app.last_error
-        app.show_second("combined")
+        app.maps.show_second("combined")
         app.pump(1.0)
         assert app.last_error is None
-        shown = app.strain._shown.values            # the map grows between frames: bounds only
-        strain = np.nan_to_num(app.strain.on(4.0).values, nan=0.0)
+        shown = app.maps.strain._shown.values            # the map grows between frames: bounds only
+        strain = np.nan_to_num(app.maps.strain.on(4.0).values, nan=0.0)
         assert np.all(shown >= strain) and shown[23, 15, 22] == 1.0
         assert np.all(shown <= np.maximum(strain, app.loop.map.values) + 1e-12)
-        assert _bright(app.ref_view.image_array()).any()
+        assert _bright(app.maps.ref_view.image_array()).any()
     finally:
         app.quit()
