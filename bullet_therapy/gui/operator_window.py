@@ -35,6 +35,7 @@ slider and focus events to the trial's input) and `gui.frame_scheduler` (when to
 The window writes nothing to the terminal: the lines meant for it (the saved file's summary,
 the messages of --autostart, which has no dialogs) go to ``say(text, stream)``, the command's.
 """
+
 from __future__ import annotations
 
 import time
@@ -52,8 +53,8 @@ from .input_bridge import InputBridge, make_source
 from .live_panel import InputStrip, LiveColumn
 from .maps_panel import MapsPanel
 from .participant_window import ParticipantWindow
-from .recovery_offer import offer_recovery
 from .protocol_panel import ProtocolPanel
+from .recovery_offer import offer_recovery
 from .runner import RateMeter
 from .setup_panel import AUDIO_CHOICES, INPUT_CHOICES, TASK_CHOICES, SetupPanel, input_kind
 from .widgets import apply_styles
@@ -252,7 +253,6 @@ class OperatorApp:
                 self.root.after(10, self._destroy)
             return False
         loop = self.loop
-        self.trial_args = args
         self.bridge.restart_clock()
         waypoints = self.maps.new_trial(loop.task)
         self.strip.new_trial()

@@ -29,14 +29,15 @@ pytestmark = [pytest.mark.sim, pytest.mark.gui, pytest.mark.filterwarnings("igno
 
 # ----------------------------------------------------------------------------- fixtures
 
-def _app(tmp_path, *argv):
+def _app(tmp_path, *argv, say=None):
     import tkinter as tk
 
     from bullet_therapy.commands.cli import build_parser, spec_from_args
     from bullet_therapy.gui.operator_window import OperatorApp
 
     args = build_parser().parse_args(["gui", "--out", str(tmp_path / "runs"), *argv])
-    return OperatorApp(spec_from_args(args), root=tk.Tk(className="bullet_therapy"), autostart=args.autostart)
+    return OperatorApp(spec_from_args(args), root=tk.Tk(className="bullet_therapy"), autostart=args.autostart,
+                       say=say)
 
 
 
@@ -58,8 +59,10 @@ def _events(path):
 
 # ----------------------------------------------------------------------------- tests
 
-def test_autostart_sim_map_grows_then_escape_stops_and_ctrl_q_saves(xdisplay, tmp_path, near_task):
-    app = _app(tmp_path, "--task", near_task, "--input", "sim", "--autostart", "--audio", "none")
+def test_autostart_sim_map_grows_then_escape_stops_and_ctrl_q_saves(xdisplay, tmp_path, near_task, capsys):
+    heard = []
+    app = _app(tmp_path, "--task", near_task, "--input", "sim", "--autostart", "--audio", "none",
+               say=lambda text, stream: heard.append((stream, text)))
     try:
         assert app.pump(10, until=lambda: app.state == "running"), app.last_error
         loop = app.loop
@@ -118,6 +121,10 @@ def test_autostart_sim_map_grows_then_escape_stops_and_ctrl_q_saves(xdisplay, tm
         assert app.closed and app.exit_status == 0
         assert sorted((tmp_path / "runs").glob("*.npz")) == [saved]
         assert not list((tmp_path / "runs").glob("*.journal"))     # replaced by the file
+        # the saved file's summary line went to the command's say, once; the window printed nothing
+        assert heard == app.said and [stream for stream, _ in heard] == ["stdout"]
+        assert heard[0][1].startswith(f"{saved}  duration ") and " map_score " in heard[0][1]
+        assert str(saved) not in capsys.readouterr().out
     finally:
         if not app.closed:
             app._destroy()
