@@ -47,6 +47,7 @@ from ..errors import BadInput
 
 from .compare_panel import ComparePanel
 from .controller import TrialController
+from .field_labels import spec_error_text
 from .frame_scheduler import TICK_S, FrameScheduler
 from .header import Header
 from .input_bridge import InputBridge, make_source
@@ -247,7 +248,7 @@ class OperatorApp:
                 source.close()
             self.state = "idle"
             self.refresh_controls()
-            self.report(f"cannot start the trial: {e}")
+            self.report(f"cannot start the trial: {spec_error_text(e)}")
             if self.autostart:
                 self.exit_status = 2
                 self.root.after(10, self._destroy)
