@@ -103,7 +103,8 @@ def run_task(w, name, side):
         loop.begin()
     except UnreachableError:
         return None
-    loop.run()
+    while not loop.done:
+        loop.advance(loop.n_total)
     arrays, _ = loop.result()
     e = arrays["alpha_hat_deg"] - arrays["alpha_true_deg"]
     return np.sqrt(np.mean(e ** 2, axis=0))

@@ -140,7 +140,8 @@ def tasks():
             loop = TrialLoop(load_task(name), w, SimInput(), SessionConfig(side=side))
             loop.begin()
             t0 = time.perf_counter()
-            loop.run()
+            while not loop.done:
+                loop.advance(loop.n_total)
             wall = time.perf_counter() - t0
             st = w.status()
             w.close()

@@ -11,33 +11,23 @@ from __future__ import annotations
 import os
 import sys
 
-from ..errors import (EXIT_NOT_SAVED, EXIT_OK, EXIT_PROTECTIVE_STOP, EXIT_SIGINT, EXIT_SIGTERM,
-                     NotSaved, UsageError)
+from ..errors import EXIT_NOT_SAVED, EXIT_OK, EXIT_PROTECTIVE_STOP, NotSaved, UsageError
 from .progress import ProgressBar
-from ..trials.trial import Trial, interrupts_end
+from ..trials.signals import SIGNAL_EXIT, interrupts_end, signal_exit_status
+from ..trials.summary import summary_line
+from ..trials.trial import Trial
 
-__all__ = ["run_trial", "run_gui"]
-
-_SIGNAL_EXIT = {"SIGINT": EXIT_SIGINT, "SIGTERM": EXIT_SIGTERM}
+__all__ = ["run_trial", "run_gui", "report_saved"]
 
 
 def run_trial(spec):
     """Run one headless trial for ``spec``; returns the exit status (DESIGN.md section 7)."""
-    trial = Trial.open(spec)
-    asked = []
+    trial = Trial.open(spec, notify=_say)
     try:
-        with interrupts_end(asked.append):
+        with interrupts_end(trial.request_stop):
             trial.begin()
             bar = ProgressBar(f"task {trial.loop.task.label}", 100.0, " %")
-
-            def progress(fraction):
-                if asked and trial.interrupted is None:
-                    trial.interrupt(asked[0])
-                bar.update(100.0 * fraction)
-
-            if asked:
-                trial.interrupt(asked[0])
-            trial.run(progress)
+            trial.run(lambda fraction: bar.update(100.0 * fraction))
             bar.close()
         try:
             saved = trial.save()
@@ -46,39 +36,28 @@ def run_trial(spec):
             return EXIT_NOT_SAVED
     finally:
         trial.close()
-    loop, arrays, path = trial.loop, saved.arrays, saved.path
-    sim_s = float(arrays["t"][-1]) if len(arrays["t"]) else 0.0
-    ending = ""
-    if loop.stopped:
-        ending = "  PROTECTIVE STOP"
-    elif trial.interrupted:
-        ending = f"  interrupted: {trial.interrupted}"
-    elif loop.ended:
-        ending = f"  ended: {loop.ended}"
-    recovery = saved.metadata.get("recovery")
-    if recovery:
-        # a simulated patient does not follow the task's reference: the figure of merit is
-        # how close the map comes to what they felt
-        def num(v):
-            return "-" if v is None else f"{v:.3f}"
-        scores = (f"recovery_error {num(recovery['error'])}  recovery_floor {num(recovery['floor'])}  "
-                  f"patient {saved.metadata['patient']['name']}")
-    else:
-        scores = (f"intensity_score {float(arrays['intensity_score']):.3f}  map_score "
-                  f"{float(arrays['map_score']):.3f}  map_score_layer {float(arrays['map_score_layer']):.3f}")
-    print(f"{path}  duration {sim_s:.1f} s  {scores}  "
-          f"real-time factor {sim_s / max(trial.wall_s, 1e-9):.1f}x{ending}")
-    if saved.note:
-        print(f"bullet-therapy: {saved.note}", file=sys.stderr)
-    if trial.interrupted in _SIGNAL_EXIT:
-        print(f"bullet-therapy: {trial.interrupted}: the trial ended early and was saved in {path}",
+    report_saved(saved)
+    if saved.interrupted in SIGNAL_EXIT:
+        print(f"bullet-therapy: {saved.interrupted}: the trial ended early and was saved in {saved.path}",
               file=sys.stderr)
-        return _SIGNAL_EXIT[trial.interrupted]
-    if loop.stopped:
-        reason = next((e["detail"] for e in loop.events if e["kind"] == "protective_stop"), "")
-        print(f"bullet-therapy: protective stop: {reason} (data saved in {path})", file=sys.stderr)
+        return signal_exit_status(saved.interrupted)
+    if saved.stopped:
+        print(f"bullet-therapy: protective stop: {saved.stop_reason} (data saved in {saved.path})",
+              file=sys.stderr)
         return EXIT_PROTECTIVE_STOP
     return EXIT_OK
+
+
+def report_saved(saved):
+    """A saved trial's summary line on stdout (`trials.summary.summary_line`), and on stderr
+    the note when its run moved: for the headless trial and, per trial, the GUI."""
+    print(summary_line(saved), flush=True)
+    if saved.note:
+        print(f"bullet-therapy: {saved.note}", file=sys.stderr)
+
+
+def _say(line):
+    print(line, file=sys.stderr)
 
 
 def run_gui(spec, autostart=False):

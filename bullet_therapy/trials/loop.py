@@ -4,8 +4,8 @@ Physics runs at 1 kHz; every ``t_s`` (default 0.01 s) the loop samples the estim
 shoulder state and the participant's input, draws the input into the map (paper eqs. 2-4),
 looks up the reference intensity at the estimate, drives the beep schedule (eq. 8) and logs
 everything of DESIGN.md section 3. `advance` is the whole interface a driver needs: the
-headless runner calls it in a loop, the GUI calls it from Tk's ``after()`` with the wall
-time that has passed.
+pacers of `bullet_therapy.trials.pacing` call it, under `trial.Trial.tick`, the one run loop
+of the headless trial, the study and the GUI (from Tk's ``after()``).
 
 The loop owns no device, no window and no file: the world (PyBullet), the input source, the
 audio sink and the recorder (where the samples go while it runs: `trial.JournalRecorder`)
@@ -109,14 +109,16 @@ class _Log:
 
 
 class TrialLoop:
-    """One trial. Build it, call `begin`, then `advance` until `done`, then `result`.
+    """One trial. Build it, call `begin`, then `advance` until `done` (``loop.advance(n)``
+    runs up to ``n`` samples and stops at the end), then `result`.
 
     ``world`` follows the `bullet_therapy.sim.world.TherapyWorld` interface (check_path, settle,
     set_mode, steps (and step, to idle), estimate, ground_truth, safety_readings); ``source`` gives the input (see
     `bullet_therapy.devices.inputs.base`); ``audio``, if given, is told each beep onset as it is scheduled,
-    from the first at t = 0; ``recorder``, if given, is opened when the trial begins (it may
-    settle the run number) and handed what was logged at least every second of session time
-    (``open(loop) -> run``, ``flush(loop)``, `logged_since`).
+    from the first at t = 0; ``recorder``, if given, is opened when the trial begins (it
+    reserves ``config.run``, which whoever builds the loop has settled) and handed what was
+    logged at least every second of session time (``open(loop)``, ``flush(loop)``,
+    `logged_since`).
     """
 
     def __init__(self, task, world, source, config=None, audio=None, recorder=None):
@@ -261,7 +263,7 @@ class TrialLoop:
         self.world.set_mode(self.config.mode)
         self.started_at = datetime.now(timezone.utc).isoformat(timespec="seconds")
         if self.recorder is not None:
-            self.config.run = self.recorder.open(self)
+            self.recorder.open(self)
         self._sample(self.task.alpha_ref(0.0))
 
     def advance(self, n_samples=1):
@@ -293,14 +295,6 @@ class TrialLoop:
             self._sample(refs[-1].copy())
             ran += 1
         return ran
-
-    def run(self, progress=None):
-        """Run to the end (headless); ``progress(fraction)`` is called now and then."""
-        step = max(1, self.n_total // 200)
-        while not self.done:
-            self.advance(step)
-            if progress is not None:
-                progress(self.progress)
 
     def event(self, kind, detail=""):
         """Log an event (``{t, kind, detail}``) at the time of the sample being taken."""
@@ -381,6 +375,10 @@ class TrialLoop:
         if self.watchdog.update(t, i, self.source.healthy) and rate > 0:
             rate = 0.0       # never advance on a stale input
         self.rate = rate
+
+    def logged(self, key):
+        """One logged quantity of `SAMPLE_COLUMNS` so far, sample by sample (a view)."""
+        return self._log[key]
 
     def logged_since(self, done):
         """What was logged after ``done = [samples, onsets, events]`` counts: ``(rows (n,

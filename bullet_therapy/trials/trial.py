@@ -11,9 +11,11 @@ that every front end uses:
    the task (and the operator's limits), the world, the input, the audio sink, the journal
    (the recorder the loop writes its samples to), and the loop with all of them, so that the
    first beep at session time 0 reaches the sink like every other;
-2. `Trial.begin` checks the path and settles the robot; `Trial.run` runs it as fast as it goes
-   or on the wall clock (the GUI drives `Trial.loop` from Tk's ``after()`` instead), and stops
-   early when asked (`Trial.interrupt`: Ctrl+C, SIGTERM, the operator's End trial);
+2. `Trial.begin` checks the path and settles the robot; `Trial.tick` is the one step of every
+   trial's run loop (a pacer runs the samples due, then the watches: the real-time factor, an
+   input silent from the start), which `Trial.run` repeats as fast as it goes or on the wall
+   clock and the GUI calls from Tk's ``after()``; it stops early when asked
+   (`Trial.interrupt`, `Trial.request_stop`: Ctrl+C, SIGTERM, the operator's End trial);
 3. `Trial.save` writes the session file (and ``<stem>.wav`` with the wav sink): on a clash the
    next free run, said so; a write that fails raises `NotSaved` naming what failed and where the
    data is (the journal), and the data stays in memory for another try;
@@ -34,20 +36,21 @@ import dataclasses
 import math
 import os
 import re
-import signal
 import sys
 import tempfile
-import time
-from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import NotSaved, UsageError
 from ..shoulder import asl_to_shoulder_frame
-from ..storage.session_file import SessionExistsError, sanitize_label, session_path, write_new_session, write_session
+from ..storage.session_file import (SessionExistsError, next_run, sanitize_label, session_path, write_new_session,
+                                    write_session)
+from .pacing import RealtimeFactor, Unpaced, WallClock
+from .signals import interrupts_end
+from .silent_start import SilentStart
 
 __all__ = ["TrialSpec", "Trial", "Saved", "JournalRecorder", "check_out_dir", "open_input", "open_sink",
-           "interrupts_end", "strain_map_record",
+           "interrupts_end", "strain_map_record", "RealtimeFactor",
            "LIVE_AUDIO", "AUDIO_CHOICES"]
 
 LIVE_AUDIO = ("simpleaudio", "sounddevice")
@@ -58,8 +61,6 @@ PARTICIPANT_RE = re.compile(rf"[A-Za-z0-9]{{1,{MAX_ID_CHARS}}}")
 MAX_TRIAL_S = 4 * 3600.0
 #: Memory of one logged sample (t, three states, two intensities), bytes.
 SAMPLE_BYTES = 8 * 12
-#: An input silent for this long from the start of a trial stops it (exit 2).
-SILENT_START_S = 5.0
 #: PyBullet's window shows the elbow's trail and the discomfort this often (session time).
 SHOW_EVERY_S = 0.1
 AUDIO_CHOICES = ("auto",) + LIVE_AUDIO + ("wav", "none")
@@ -156,12 +157,18 @@ class TrialSpec:
 
 @dataclass
 class Saved:
-    """What `Trial.save` wrote: the file, what it holds, and a note when the run moved."""
+    """What `Trial.save` wrote: the file, what it holds, a note when the run moved, and how
+    the trial went (what `summary.summary_line` reports)."""
 
     path: Path
     arrays: dict
     metadata: dict
     note: str = ""
+    wall_s: float = 0.0                 # wall time the samples took (pauses left out)
+    stopped: bool = False               # a protective stop ended it
+    stop_reason: str = ""
+    interrupted: str | None = None      # `Trial.interrupted`
+    ended: str | None = None            # `TrialLoop.ended`: trial_ended, hold_timeout, hold_limit
 
 
 def check_out_dir(out):
@@ -193,22 +200,32 @@ def _refuse_taken_run(out, participant, label, run):
 class Trial:
     """The lifecycle of one trial; see the module docstring. Build it with `Trial.open`."""
 
-    def __init__(self, spec, loop, sink, realtime):
+    def __init__(self, spec, loop, sink, realtime, notices=None, notify=None):
         self.spec = spec
         self.loop = loop
         self.sink = sink
         self.realtime = realtime
         self.saved = None
         self.interrupted = None           # "SIGINT", "SIGTERM", ... once asked to stop
-        self.wall_s = 0.0
+        self.wall_s = 0.0                 # wall time the samples took (pauses left out)
+        self.pacer = None                 # what paces the samples, from `start`
+        #: What the trial had to say while it opened and ran (one line each; ``notify`` is
+        #: told each as it comes: the command prints it, the GUI shows it).
+        self.notices = list(notices or ())
+        self._notify = notify
+        self._asked = None                # a stop asked for by a signal, done at the next tick
+        self._pace = None
+        self._silent = SilentStart(loop.config.t_s)
         self._shown_t = -1.0
 
     @classmethod
-    def open(cls, spec, source=None, sink=None, accelerated_audio_note=True):
+    def open(cls, spec, source=None, sink=None, accelerated_audio_note=True, notify=None):
         """Open a trial's parts in order (see the module docstring).
 
         ``source``: an input source to use instead of the one ``spec.input`` names (the GUI's
-        keyboard and slider); ``sink``: an audio sink instead of the one ``spec.audio`` names.
+        keyboard and slider); ``sink``: an audio sink instead of the one ``spec.audio`` names;
+        ``notify(line)``: told what the trial has to say as it goes (the audio it fell back
+        to, a trial that cannot keep real time), also kept in `notices`.
         Raises BadInput (one line) for anything wrong before the trial runs.
         """
         from ..storage.study_lock import acquire_for
@@ -218,22 +235,26 @@ class Trial:
         lock = acquire_for(spec.out, f"trial {spec.participant}")
         try:
             out = check_out_dir(spec.out)
-            return cls._open(spec, out, lock, source, sink, accelerated_audio_note)
+            return cls._open(spec, out, lock, source, sink, accelerated_audio_note, notify)
         except BaseException:
             if lock is not None:
                 lock.release()
             raise
 
     @classmethod
-    def _open(cls, spec, out, lock, source, sink, accelerated_audio_note):
+    def _open(cls, spec, out, lock, source, sink, accelerated_audio_note, notify):
         from .loop import SessionConfig, TrialLoop
         from ..tasks import limit_task, load_task, parse_rom
 
         task = load_task(spec.task)
         if spec.rom is not None:
             task = limit_task(task, parse_rom(spec.rom), f"the operator's limits (--rom {spec.rom})")
+        # The run is settled here, before the loop is built: the one asked for (refused if
+        # taken), else the next free; the journal reserves it when the trial begins.
         if spec.run is not None:
             _refuse_taken_run(out, spec.participant, task.label, spec.run)
+        else:
+            spec = spec.replace(run=next_run(out, spec.participant, task.label))
         # A reference task moves the arm; free mode lets the person move it (the compliant
         # functionality test); familiarisation holds the start pose while they listen.
         mode = "hold" if task.familiarisation else "therapy" if task.has_reference else "compliant"
@@ -264,15 +285,23 @@ class Trial:
         strain_map = strain_map_record(spec.strain_map)
         gh_offset_mm = spec.gh_offset_mm if spec.gh_offset_mm is not None else (
             patient.gh_offset_mm if patient is not None else (0.0, 0.0, 0.0))
-        opened = []
+        opened, notices = [], []
+
+        def say(line):
+            notices.append(line)
+            if notify is not None:
+                notify(line)
+
         try:
             if source is None:
                 source = open_input(spec, patient)
                 opened.append(source)
             realtime = spec.realtime or spec.pybullet_gui or source.name != "sim"
             if sink is None:
-                sink, realtime = open_sink(spec.audio, realtime, spec.volume, accelerated_audio_note)
+                sink, realtime, said = open_sink(spec.audio, realtime, spec.volume, accelerated_audio_note)
                 opened.append(sink)
+                for line in said:
+                    say(line)
             config = SessionConfig(participant=spec.participant, run=spec.run, side=spec.side,
                                    seed=spec.seed, input=source.name, audio=sink.name, t_s=spec.t_s,
                                    operator=spec.operator, notes=spec.notes, duration_s=spec.duration_s,
@@ -300,7 +329,7 @@ class Trial:
             for part in reversed(opened):
                 _close_quietly(part)
             raise
-        return cls(spec, loop, sink, realtime)
+        return cls(spec, loop, sink, realtime, notices, notify)
 
     # -- running ------------------------------------------------------------------------
     def begin(self, progress=None):
@@ -344,50 +373,81 @@ class Trial:
             raise CalibrationError(f"--calibrate-shoulder: the calibration motion is out of reach: {e}") from None
         return world.gh_calibration
 
-    def interrupt(self, why):
-        """Stop at the next sample, as the operator's End trial does (saved; ``why`` is logged)."""
+    def interrupt(self, why, detail=None):
+        """End the trial at this sample, as the operator's End trial does (saved): ``why``
+        (``"SIGTERM"``, ``"operator"``) is kept in `interrupted`, ``detail`` (default ``why``)
+        is the ``trial_ended`` event's; ``ended_by`` is ``signal`` when ``why`` names one."""
         if self.interrupted is None:
             self.interrupted = str(why)
         if not self.loop.done:
-            self.loop.end(str(why))
+            self.loop.end(str(detail or why),
+                          ended_by="signal" if str(why).startswith("SIG") else "operator_end")
+
+    def request_stop(self, why):
+        """`interrupt` at the next tick: safe from a signal handler (`signals.interrupts_end`),
+        which may run in the middle of a sample."""
+        if self._asked is None:
+            self._asked = str(why)
+
+    # -- the run loop: one tick, whoever paces it ------------------------------------------
+    def start(self, pacer=None, step_s=0.1):
+        """Session time 0 is now (the first beep, scheduled at t = 0 when the trial began, plays
+        now). ``pacer`` (`bullet_therapy.trials.pacing`): what runs the samples when `tick`
+        is called; by default `step_s` of samples a tick, on the wall clock when `realtime`."""
+        if pacer is None:
+            step = round(step_s / self.loop.config.t_s)
+            pacer = (WallClock if self.realtime else Unpaced)(self.loop, step)
+        self.pacer = pacer
+        pacer.start()
+        self._pace = RealtimeFactor() if pacer.realtime else None
+        self.sink.start(session_t0=pacer.wall0)
+
+    def tick(self, **pace):
+        """The one step of every trial's run loop (headless `run`, the GUI's ``after()``): the
+        samples the pacer says are due (``pace``: its options), then what watches them:
+
+        - a stop asked for (`request_stop`) ends the trial first;
+        - PyBullet's window shows the state (`show_3d`);
+        - on the wall clock, a trial that stays below real time (`pacing.RealtimeFactor`) logs a
+          ``realtime_factor_low`` event and says so once (`notices`);
+        - an input device silent from the start (`silent_start`) stops it: `SilentInput`
+          (exit 2, nothing saved; its journal is removed).
+
+        Returns the samples run."""
+        if self._asked is not None and self.interrupted is None:
+            self.interrupt(self._asked)
+        ran = self.pacer.tick(**pace)
+        if not ran:
+            return 0
+        loop = self.loop
+        self.wall_s = self.pacer.elapsed_s()
+        self.show_3d()
+        if self._pace is not None:
+            slow = self._pace.update(self.wall_s, loop.t)
+            if slow is not None:
+                loop.event("realtime_factor_low", f"{slow:.2f}x over {RealtimeFactor.WINDOW_S:g} s")
+                self._say(f"bullet-therapy: the trial runs at {slow:.2f}x real time (the 3-D window or the "
+                          "machine cannot keep up); the session clock stays the samples' own, so the data "
+                          "is right, but the participant's experience is slowed")
+        self._silent.update(loop, lambda: loop.recorder.close(remove=True))
+        return ran
 
     def run(self, progress=None, step_s=0.1):
-        """Run to the end (or to an `interrupt`): as fast as it goes, or on the wall clock when
-        ``realtime``; ``progress(fraction)`` after every ``step_s`` of session time.
-
-        An input device that has not given a second's worth of readings by `SILENT_START_S`
-        into the trial (the robot holds, the trial could never end) stops it: `UsageError`
-        naming the device and what it heard (exit 2); its journal is removed. A fault after
-        data has flowed stays an event (the watchdog holds the robot until it is back)."""
+        """Run to the end (or to an `interrupt`): `start`, then `tick` until it is over, as fast
+        as it goes or on the wall clock when ``realtime``; ``progress(fraction)`` after every
+        ``step_s`` of session time. Raises `SilentInput` for an input silent from the start."""
+        if self.pacer is None:
+            self.start(step_s=step_s)
         loop = self.loop
-        wall0 = time.perf_counter()
-        self.sink.start(wall0)
-        step = max(1, int(round(step_s / loop.config.t_s)))
-        # the last sample of each step is looked at: a second's worth of steps with a reading
-        readings, enough = 0, max(1, int(round(1.0 / (step * loop.config.t_s))))
-        pace = RealtimeFactor() if self.realtime else None
         while not loop.done:
-            loop.advance(step)
-            self.show_3d()
-            if pace is not None:
-                slow = pace.update(time.perf_counter() - wall0, loop.t)
-                if slow is not None:
-                    loop.event("realtime_factor_low", f"{slow:.2f}x over {RealtimeFactor.WINDOW_S:g} s")
-                    print(f"bullet-therapy: the trial runs at {slow:.2f}x real time (the 3-D window or the "
-                          "machine cannot keep up); the session clock stays the samples' own, so the data "
-                          "is right, but the participant's experience is slowed", file=sys.stderr)
-            if readings < enough:
-                i = loop.last.get("intensity", math.nan)
-                readings += i == i
-                if readings < enough and loop.t > SILENT_START_S:
-                    self._silent_from_the_start()
-            if self.realtime:
-                ahead = loop.t - (time.perf_counter() - wall0)
-                if ahead > 0:
-                    time.sleep(ahead)
+            self.tick()
             if progress is not None:
                 progress(loop.progress)
-        self.wall_s = time.perf_counter() - wall0
+
+    def _say(self, line):
+        self.notices.append(line)
+        if self._notify is not None:
+            self._notify(line)
 
     def show_3d(self):
         """With PyBullet's window: the estimated elbow's trail and the discomfort pressed, at
@@ -400,27 +460,12 @@ class Trial:
         self._shown_t = loop.t
         loop.world.show_state(loop.last["alpha_hat"], loop.last["intensity"])
 
-    def _silent_from_the_start(self):
-        source = self.loop.source
-        counts = getattr(source, "counters", None)
-        counts = counts() if callable(counts) else counts
-        heard = ""
-        if isinstance(counts, dict):
-            flat = {}
-            for k, v in counts.items():
-                flat.update({f"{k} {kk}": vv for kk, vv in v.items()} if isinstance(v, dict) else {k: v})
-            heard = f" (heard: {', '.join(f'{k} {v}' for k, v in flat.items() if v) or 'nothing'})"
-        self.loop.recorder.close(remove=True)
-        raise UsageError(f"{source.name}: no reading to speak of in the first {SILENT_START_S:g} s of the "
-                         f"trial{heard}; "
-                         "the trial was stopped and nothing saved: check the board and its cable")
-
     # -- saving -------------------------------------------------------------------------
     def save(self):
         """Write the session file (once; again after a failed try). Returns `Saved`.
 
-        The file takes the run its journal reserved; if that name was taken meanwhile, the
-        next free run (the note says so). A write that fails raises `NotSaved`: the data
+        The file takes the run its journal reserved (the one settled at `open`); if that name
+        was taken meanwhile, the next free run (the note says so). A write that fails raises `NotSaved`: the data
         stays in memory (call again) and in the journal, whose path the message names.
         """
         if self.saved is not None:
@@ -434,6 +479,10 @@ class Trial:
             pass                   # the journal is best effort; the file below is the point
         want = rec.path.with_suffix(".npz") if rec.path is not None else None
         note = ""
+        if want is not None and _run_of(want) != metadata["run"]:
+            # another writer took the run settled at `open` before the journal could reserve it
+            note = f"run {metadata['run']} was taken meanwhile: saved as {want.name}"
+            metadata = {**metadata, "run": _run_of(want)}
         try:
             try:
                 if want is None:
@@ -453,8 +502,11 @@ class Trial:
             raise NotSaved(f"bullet-therapy: could not write the session file in {self.spec.out} "
                            f"({e.strerror or e}); {kept}") from None
         rec.close(remove=True)
-        self.saved = Saved(path, arrays, metadata if path == want else {**metadata, "run": _run_of(path)},
-                           note)
+        if path != want:
+            metadata = {**metadata, "run": _run_of(path)}
+        stop = next((e["detail"] for e in loop.events if e["kind"] == "protective_stop"), "")
+        self.saved = Saved(path, arrays, metadata, note, wall_s=self.wall_s, stopped=loop.stopped,
+                           stop_reason=stop, interrupted=self.interrupted, ended=loop.ended)
         return self.saved
 
     def close(self):
@@ -467,32 +519,6 @@ class Trial:
         except Exception:  # noqa: BLE001 - closing must never hide what happened before
             pass
         self.loop.recorder.close(remove=False)
-
-
-class RealtimeFactor:
-    """Whether a trial on the wall clock keeps real time: `update` (wall s, session s) returns
-    the factor once, the first time it has stayed below `THRESHOLD` over `WINDOW_S` of wall
-    time (a sustained slowness, not one stall), else None."""
-
-    WINDOW_S = 5.0
-    THRESHOLD = 0.95
-
-    def __init__(self):
-        self._history = []
-        self.reported = False
-
-    def update(self, wall_s, session_s):
-        self._history.append((wall_s, session_s))
-        while len(self._history) > 2 and wall_s - self._history[1][0] >= self.WINDOW_S:
-            self._history.pop(0)
-        w0, s0 = self._history[0]
-        if self.reported or wall_s - w0 < self.WINDOW_S:
-            return None
-        factor = (session_s - s0) / (wall_s - w0)
-        if factor < self.THRESHOLD:
-            self.reported = True
-            return factor
-        return None
 
 
 def strain_map_record(path):
@@ -532,28 +558,6 @@ def _close_quietly(part):
             pass
 
 
-@contextmanager
-def interrupts_end(on_signal):
-    """While inside, SIGINT and SIGTERM call ``on_signal(name)`` instead of killing the process
-    (the caller ends its trial at the next sample and saves it); the old handlers come back
-    afterwards."""
-    old = {}
-
-    def handler(signum, frame):
-        on_signal(signal.Signals(signum).name)
-
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        try:
-            old[sig] = signal.signal(sig, handler)
-        except ValueError:         # not the main thread: nothing to install
-            pass
-    try:
-        yield
-    finally:
-        for sig, h in old.items():
-            signal.signal(sig, h)
-
-
 def open_input(spec, patient=None):
     """The input source ``spec.input`` names. The keyboard and the slider live in the GUI's
     windows (it hands them to `Trial.open`), so on its own a trial takes the simulated
@@ -576,23 +580,24 @@ def open_input(spec, patient=None):
 
 
 def open_sink(choice, realtime, volume=1.0, note=True):
-    """The audio sink for ``choice`` and whether the trial must then run on the wall clock;
-    says on stderr, in one line, when sound falls back to none and why.
+    """``(sink, realtime, notes)``: the audio sink for ``choice``, whether the trial must then
+    run on the wall clock, and the lines that say when sound falls back to none and why.
 
     Beeps played faster than real time mean nothing, so an accelerated trial takes ``auto``
     as ``none``, and naming a live backend makes the trial run in real time.
     """
     from ..devices.audio import open_audio
 
+    notes = []
     if choice == "auto" and not realtime:
         if note:
-            print("audio: a headless trial runs faster than real time, so the beeps are scheduled "
-                  "and logged only (--realtime to hear them, --audio wav for a track)", file=sys.stderr)
+            notes.append("audio: a headless trial runs faster than real time, so the beeps are scheduled "
+                         "and logged only (--realtime to hear them, --audio wav for a track)")
         choice = "none"
     sink, message = open_audio(choice, volume=volume)
     if message:
-        print(message, file=sys.stderr)
-    return sink, realtime or sink.name in LIVE_AUDIO
+        notes.append(message)
+    return sink, realtime or sink.name in LIVE_AUDIO, notes
 
 
 class JournalRecorder:
@@ -611,7 +616,9 @@ class JournalRecorder:
         return None if self.journal is None else self.journal.path
 
     def open(self, loop):
-        """Create the journal (reserving the run number) when the trial begins; returns the run."""
+        """Create the journal when the trial begins, reserving the loop's run (settled by
+        `Trial.open`); returns the run it reserved: that one, or the next free if another
+        writer took it meanwhile (`Trial.save` then says so)."""
         from .journal import Journal
         from .loop import SAMPLE_COLUMNS
 

@@ -159,7 +159,7 @@ def test_respond_replays_what_the_session_loop_drove():
     model = Cohort(0).model(1)
     loop = TrialLoop(task, FakeWorld(), SimInput(model, seed=5), SessionConfig())
     loop.begin()
-    loop.run()
+    loop.advance(loop.n_total)
     arrays, _ = loop.result()
     press, onsets = respond(arrays["t"], arrays["reference_intensity"], model, seed=5)
     np.testing.assert_array_equal(press, arrays["intensity"])

@@ -103,7 +103,7 @@ def test_free_mode_compliant_trial_has_nan_reference(tmp_path):
     try:
         loop = TrialLoop(task, world, SimInput(seed=1), SessionConfig(mode="compliant", duration_s=8.0))
         loop.begin()
-        loop.run()
+        loop.advance(loop.n_total)
     finally:
         world.close()
     arrays, meta = loop.result()
@@ -138,7 +138,7 @@ def test_familiarisation_beeps_follow_the_press_then_the_levels():
     try:
         loop = TrialLoop(task, world, SimInput(seed=2), SessionConfig(mode="hold"))
         loop.begin()
-        loop.run()
+        loop.advance(loop.n_total)
     finally:
         world.close()
     arrays, meta = loop.result()

@@ -14,7 +14,7 @@ from bullet_therapy.storage.session_file import read_session, write_session
 from bullet_therapy.tasks import load_task
 from bullet_therapy.trials.trial import Trial, TrialSpec
 from bullet_therapy.sim.world import TherapyWorld
-from test_controller import Clock, run_for
+from fake_clock import Clock, run_for
 
 pytestmark = [pytest.mark.sim]
 
@@ -35,7 +35,7 @@ def test_each_way_the_loop_ends_is_recorded_once(short_task, world):
     task = load_task(short_task)
     loop = _loop(task, world)
     assert "ended_by" not in loop.metadata() and "completed" not in loop.metadata()   # still running
-    loop.run()
+    loop.advance(loop.n_total)
     meta = loop.metadata()
     assert (meta["ended_by"], meta["completed"]) == ("path_end", True)
     # the operator's End trial, a signal (as Trial.interrupt passes it), a stop, a fault
@@ -62,7 +62,8 @@ def test_a_hold_that_outlasts_its_timeout_is_hold_limit(short_task, world):
     # The participant presses about 0.6 at the cloud: a stop level of 0.15 holds the robot,
     # which backs off, holds still, and the timeout ends the trial there.
     loop = _loop(load_task(short_task), world, discomfort_stop=0.15, hold_timeout_s=0.5)
-    loop.run()
+    while not loop.done:                                 # held back: longer than its path
+        loop.advance(loop.n_total)
     meta = loop.metadata()
     assert loop.ended == "hold_timeout" and loop.task_clock < loop.duration_s - 0.5
     assert (meta["ended_by"], meta["completed"]) == ("hold_limit", False)

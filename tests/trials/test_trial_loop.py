@@ -44,7 +44,7 @@ def test_begin_checks_the_path_settles_at_the_start_and_logs_t0():
 def test_the_loop_runs_to_the_path_end_and_the_state_is_the_reference():
     loop, world = _loop()
     loop.begin()
-    loop.run()
+    assert loop.advance(loop.n_total) == 300       # and no more: the path has run out
     assert loop.done and loop.ended_by == "path_end" and not loop.stopped
     arrays, meta = loop.result()
     assert meta["ended_by"] == "path_end" and meta["completed"] is True
@@ -88,7 +88,7 @@ def test_pause_holds_logs_nothing_and_resume_goes_on():
     assert loop.k == k and loop.task_clock == clock
     loop.resume()
     assert world.mode == "therapy" and not loop.paused
-    loop.run()
+    loop.advance(loop.n_total)
     kinds = [e["kind"] for e in loop.events]
     assert kinds.count("pause") == 1 and kinds.count("resume") == 1
     assert loop.ended_by == "path_end" and loop.k == loop.n_total
@@ -109,10 +109,10 @@ class ListRecorder:
     """What `trial.JournalRecorder` is told, kept in memory."""
 
     def __init__(self):
-        self.done, self.rows, self.flushes = [0, 0, 0], [], 0
+        self.done, self.rows, self.flushes, self.opened_at = [0, 0, 0], [], 0, None
 
     def open(self, loop):
-        return 7
+        self.opened_at = loop.k
 
     def flush(self, loop):
         rows, _, _, self.done = loop.logged_since(self.done)
@@ -122,10 +122,10 @@ class ListRecorder:
 
 def test_the_recorder_is_opened_at_begin_and_handed_every_second():
     rec = ListRecorder()
-    loop, _ = _loop(recorder=rec)
+    loop, _ = _loop(recorder=rec, run=7)               # the run is settled before the loop is built
     loop.begin()
-    assert loop.config.run == 7                       # the recorder settles the run number
-    loop.run()
+    assert rec.opened_at == 0 and loop.config.run == 7  # before sample 0; the run stays
+    loop.advance(loop.n_total)
     assert rec.flushes == 3                           # at 1, 2 and 3 s of the 3.01 s logged
     got = np.concatenate(rec.rows)
     arrays, meta = loop.result()
@@ -139,13 +139,14 @@ def test_the_journal_recorder_writes_what_the_loop_logged(tmp_path):
     from bullet_therapy.trials.trial import JournalRecorder
 
     rec = JournalRecorder(tmp_path)
-    loop, _ = _loop(recorder=rec)
+    loop, _ = _loop(recorder=rec, run=3)
     loop.begin()
-    loop.run()
+    assert rec.path.name == "sub-01_task-fake_run-3.journal"   # the loop's run, reserved
+    loop.advance(loop.n_total)
     rec.flush(loop)
     header, samples, onsets, events = read_journal(rec.path)
     arrays, _ = loop.result()
-    assert header["metadata"]["task"] == "fake"
+    assert header["metadata"]["task"] == "fake" and header["metadata"]["run"] == 3
     np.testing.assert_array_equal(samples[:, 0], arrays["t"])
     np.testing.assert_array_equal(samples[:, 4:7], arrays["alpha_true_deg"])
     np.testing.assert_array_equal(onsets, arrays["beep_onsets"])
