@@ -429,8 +429,11 @@ class Trial:
                 self._say(f"bullet-therapy: the trial runs at {slow:.2f}x real time (the 3-D window or the "
                           "machine cannot keep up); the session clock stays the samples' own, so the data "
                           "is right, but the participant's experience is slowed")
-        self._silent.update(loop, lambda: loop.recorder.close(remove=True))
+        self._silent.update(loop, self._discard_journal)
         return ran
+
+    def _discard_journal(self):
+        self.loop.recorder.close(remove=True)
 
     def run(self, progress=None, step_s=0.1):
         """Run to the end (or to an `interrupt`): `start`, then `tick` until it is over, as fast
