@@ -142,7 +142,8 @@ def tasks():
             loop = TrialLoop(task, w, SimInput(), session_config(TrialSpec(side=side), task, None))
             loop.begin()
             t0 = time.perf_counter()
-            loop.run()
+            while not loop.done:
+                loop.advance(loop.n_total)
             wall = time.perf_counter() - t0
             st = w.status()
             w.close()
