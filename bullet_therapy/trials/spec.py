@@ -150,8 +150,8 @@ def trial_mode(task):
 
 def session_config(spec, task, run, source=None, sink=None, strain_map=None):
     """The session loop's `SessionConfig` for ``spec`` running ``task``: the one place it is
-    made. ``run``: the run number, settled before the loop is built (None: the loop's
-    recorder settles it when the trial begins); ``source`` / ``sink``: the input and audio
+    made. ``run``: the run number, settled before the loop is built (`Trial.open` takes the
+    one asked for or the next free); ``source`` / ``sink``: the input and audio
     sink actually used (their names are recorded; no sink: ``none``); ``strain_map``: the
     strain map's record (`bullet_therapy.trials.trial.strain_map_record`)."""
     from .loop import SessionConfig

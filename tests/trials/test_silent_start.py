@@ -10,8 +10,9 @@ from fake_world import FakeWorld
 from bullet_therapy.devices.inputs.base import InputSource
 from bullet_therapy.errors import NotSaved, UsageError
 from bullet_therapy.tasks import Task
-from bullet_therapy.trials.loop import SessionConfig, TrialLoop
+from bullet_therapy.trials.loop import TrialLoop
 from bullet_therapy.trials.silent_start import SILENT_START_S, SilentInput, SilentStart
+from bullet_therapy.trials.spec import TrialSpec, session_config
 
 #: 8 s along PE at SE 90: longer than the 5 s the watch waits.
 TASK = dict(name="fake", start_deg=[0, 40, 90], waypoints_deg=[[0, 40, 90], [0, 68, 90]], speed_deg_s=4.0)
@@ -42,7 +43,8 @@ class BoardThatStops(InputSource):
 def run(answers_s, tick, until_s=6.0):
     """Tick the loop ``tick`` samples at a time with the watch after each tick, as `Trial.tick`
     does, up to ``until_s``; returns (the `SilentInput` or None, session time, journal closed)."""
-    loop = TrialLoop(Task(**TASK), FakeWorld(), BoardThatStops(answers_s), SessionConfig())
+    task = Task(**TASK)
+    loop = TrialLoop(task, FakeWorld(), BoardThatStops(answers_s), session_config(TrialSpec(), task, 1))
     loop.begin()
     watch, closed = SilentStart(loop.config.t_s), []
     try:

@@ -115,7 +115,7 @@ def test_the_gui_says_the_set_up_panel_s_label():
     assert spec_error_text(UsageError("--out: x: is a file")) == "--out: x: is a file"
     assert set(FIELD_LABELS) == set(TrialSpec.__dataclass_fields__)
     # the labels the window shows, read from its source
-    source = (ROOT / "bullet_therapy/gui/operator_window.py").read_text(encoding="utf-8")
+    source = "".join(f.read_text(encoding="utf-8") for f in sorted((ROOT / "bullet_therapy/gui").glob("*.py")))
     shown = set(re.findall(r'label\("([^"]+)"\)', source)) | set(re.findall(r'Checkbutton\(setup, text="([^"]+)"',
                                                                             source))
     for field in ("participant", "side", "task", "run", "input", "audio", "volume", "out", "renderer",

@@ -26,7 +26,8 @@ def _loop(recorder=None, **config):
     task = Task(**TASK)
     world = FakeWorld()
     # a path without clouds, run as a reference task is (the robot moves the arm)
-    config = dataclasses.replace(session_config(TrialSpec(**config), task, None), mode="therapy")
+    spec = TrialSpec(**config)
+    config = dataclasses.replace(session_config(spec, task, spec.run), mode="therapy")
     loop = TrialLoop(task, world, SimInput(Cohort(0).model(1), seed=3), config,
                      recorder=recorder)
     return loop, world
