@@ -151,7 +151,7 @@ def shoulder_state(position, rotation, side="left", previous=None):
     p = np.asarray(position, dtype=float)
     R = np.asarray(rotation, dtype=float)
     if p.shape == (3,) and R.shape == (3, 3):
-        return _state_of_one_pose(p.tolist(), R.tolist(), side, previous)
+        return state_of_one_pose(p.tolist(), R.tolist(), side, previous)
     if p.shape[-1:] != (3,) or R.shape[-2:] != (3, 3) or p.shape[:-1] != R.shape[:-2] or p.ndim > 2:
         raise ValueError(f"shoulder_state: position {p.shape} and rotation {R.shape} do not match")
     if not (np.all(np.isfinite(p)) and np.all(np.isfinite(R))):
@@ -183,9 +183,10 @@ def shoulder_state(position, rotation, side="left", previous=None):
     return alpha[0] if single else alpha
 
 
-def _state_of_one_pose(p, R, side, previous):
-    """`shoulder_state` for one pose in plain Python floats: the estimator runs it at 100 Hz
-    inside the physics loop, where numpy's per-call overhead would cost ten times the work."""
+def state_of_one_pose(p, R, side, previous):
+    """`shoulder_state` for one pose given as plain lists (``p`` 3 floats, ``R`` 3 rows of 3),
+    without the side and shape checks: the estimator runs it at 100 Hz inside the physics
+    loop, where numpy's per-call overhead would cost ten times the work."""
     if not all(map(math.isfinite, p + R[0] + R[1] + R[2])):
         raise ValueError("shoulder_state: position or rotation is not finite")
     x, y, z = p
