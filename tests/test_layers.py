@@ -134,7 +134,7 @@ CORE = sorted(m for m in GRAPH if part(m) is None and m != "bullet_therapy")
 def test_the_graph_is_read():
     assert "bullet_therapy.shoulder" in CORE and "bullet_therapy.trials.loop" in GRAPH
     assert "bullet_therapy.sim.world" in GRAPH["bullet_therapy.trials.trial"].internal
-    assert "pybullet" in GRAPH["bullet_therapy.sim.world"].external
+    assert "pybullet" in GRAPH["bullet_therapy.sim.connection"].external
     assert "tkinter" in GRAPH["bullet_therapy.gui.operator_window"].external
 
 
@@ -210,6 +210,8 @@ def test_no_private_name_crosses_a_package():
 #: Output outside commands/, with the reason it is not a summary or an exit status.
 OUTPUT_ALLOWED = {
     "bullet_therapy.sim.display_probe": "the probe's child process reports to its parent on stdout",
+    "bullet_therapy.sim.connection": "keeps PyBullet's C output off stdout (flushes, and with a window "
+                                     "rebinds sys.stdout to a copy of the real one); it writes nothing",
 }
 
 

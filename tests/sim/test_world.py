@@ -146,8 +146,9 @@ def test_unreachable_path_refused_before_anything_moves(world):
 def test_reference_twist_is_the_derivative_of_the_reference_pose(world):
     a = np.array([10.0, 40.0, 100.0])
     da = np.array([3.0, -4.0, 5.0])
-    world._set_reference(a, da)
-    v, w_ = world._v_r.copy(), world._w_r.copy()
+    ctl = world.controller
+    ctl._set_reference(a, da)
+    v, w_ = ctl._v_r.copy(), ctl._w_r.copy()
     h = 1e-5
     p1, R1 = world.reference_flange_pose(a)
     p2, R2 = world.reference_flange_pose(a + da * h)
@@ -203,21 +204,22 @@ def test_fast_law_is_eqs_5_to_7(world):
     from bullet_therapy import impedance as imp
     world.set_mode("therapy")
     world.settle([0, 10, 95], duration_s=0.2)
-    world._set_reference(np.array([0.0, 12.0, 96.0]), np.array([0.0, 3.0, -2.0]))
-    world._slow_update()
+    ctl = world.controller
+    ctl._set_reference(np.array([0.0, 12.0, 96.0]), np.array([0.0, 3.0, -2.0]))
+    ctl._slow_update()
     st = p.getJointStates(world.robot, list(range(7)), physicsClientId=world.cid)
     q = np.array([s[0] for s in st])
     qd = np.array([s[1] for s in st])
     pf, Rf = iiwa.fk(q)
-    J = world._J
-    e = iiwa.pose_error(world._p_r, world._R_r, pf, Rf)
-    e_dot = np.concatenate([world._v_r, world._w_r]) - J @ qd
+    J = ctl._J
+    e = iiwa.pose_error(ctl._p_r, ctl._R_r, pf, Rf)
+    e_dot = np.concatenate([ctl._v_r, ctl._w_r]) - J @ qd
     K = imp.stiffness(400.0, 20.0)
     D = imp.damping_unit_mass(K)
     N = imp.nullspace_projector(J)
-    tau = imp.impedance_torque(J, e, e_dot, K, D, N, world._q_r - q, qd, 10.0, 2 * np.sqrt(10.0),
-                               tau_extra=world._g + world._tau_ff)
-    tau_world = world._Gt @ np.concatenate([q, qd, [0.0]]) + world._ct
+    tau = imp.impedance_torque(J, e, e_dot, K, D, N, ctl._q_r - q, qd, 10.0, 2 * np.sqrt(10.0),
+                               tau_extra=ctl._g + ctl._tau_ff)
+    tau_world = ctl._Gt @ np.concatenate([q, qd, [0.0]]) + ctl._ct
     assert np.allclose(tau_world, tau, atol=1e-5)
     assert np.allclose(D, np.diag([40.0] * 3 + [2 * np.sqrt(20.0)] * 3))
 
