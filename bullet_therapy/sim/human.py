@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..shoulder import UPPER_ARM_M, shoulder_frame_to_asl
+from ..shoulder import UPPER_ARM_M
 from .connection import assets_dir, p, quat_from_matrix
 
 __all__ = ["HumanArm", "SimulatedPerson", "human_urdf_text", "write_human_urdfs",
@@ -223,14 +223,6 @@ class SimulatedPerson:
         self._hrest_l = np.radians(np.array(arm.rest_deg, float)[order]).tolist()
         self._hkp_l, self._hkd_l = np.array(arm.muscle_kp, float)[order].tolist(), self._hkd.tolist()
         self._axes = [np.array(p.getJointInfo(self.body, j, physicsClientId=cid)[13]) for j in self.joints]
-
-    @property
-    def gh_offset_mm(self):
-        """The true GH offset from the centre the placement assumes (anterior, superior,
-        lateral; mm: lateral is -z of the shoulder frame for the left arm, +z for the right),
-        or None when there is none. A calibration does not change it."""
-        off = np.asarray(self.arm.gh_offset_m, dtype=float)
-        return None if not np.any(off) else 1000.0 * shoulder_frame_to_asl(off, self.side)
 
     def move_thorax(self, alpha_deg):
         """With ``gh_motion``: put the thorax (and so the true GH centre) where the model says

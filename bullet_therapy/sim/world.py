@@ -35,7 +35,7 @@ import numpy as np
 from .. import iiwa
 from ..gh_calibration import AMPLITUDE_DEG, CALIBRATION_SPEED_DEG_S, CalibrationError
 from ..reachability import MARGIN_DEG, Placement, UnreachableError, check_path as _check_path, flange_pose
-from ..shoulder import BraceTie, UPPER_ARM_M, check_state, elbow_pose
+from ..shoulder import BraceTie, UPPER_ARM_M, check_state, elbow_pose, shoulder_frame_to_asl
 from .brace import brace_error, tie_brace
 from .calibration import ShoulderCalibration, calibrate_shoulder
 from .connection import DT, RENDERERS, Silenced, assets_dir, connect, disconnect, p
@@ -240,8 +240,11 @@ class TherapyWorld:
 
     @property
     def gh_offset_mm(self):
-        """The simulated person's true GH offset (:attr:`.human.SimulatedPerson.gh_offset_mm`)."""
-        return self.person.gh_offset_mm
+        """The simulated person's true GH offset from the centre the placement assumes
+        (anterior, superior, lateral; mm: lateral is -z of the shoulder frame for the left arm,
+        +z for the right), or None when there is none. A calibration does not change it."""
+        off = np.asarray(self.human.gh_offset_m, dtype=float)
+        return None if not np.any(off) else 1000.0 * shoulder_frame_to_asl(off, self.side)
 
     def set_gh_center(self, center_m, upper_arm_m=None):
         """Use ``center_m`` (robot base frame, m) as the GH centre from now on, everywhere the

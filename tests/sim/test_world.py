@@ -242,3 +242,25 @@ def test_the_world_is_what_the_session_loop_calls(world):
         have.bind(*[None] * len(required))            # and asks for no more than the loop gives
     for attr in ("gh_center_m", "gh_calibration", "gh_offset_mm"):   # what the metadata reads
         getattr(world, attr)
+
+
+def test_a_calibration_is_taken_by_the_world_not_set_on_it():
+    """The fit comes back through accept_gh_fit: the world then assumes the fitted centre and
+    the fitted distance to the elbow frame (reference mapping and estimate) and reports it;
+    gh_fit is read-only."""
+    from bullet_therapy.gh_calibration import GHFit
+    centre, local = np.array([-0.45, 0.62, 0.66]), np.array([0.01, -0.02, 0.33])
+    fit = GHFit(tuple(centre), tuple(local), 0.4, 50.0, "score", 300)
+    w = TherapyWorld(side="left")
+    try:
+        with pytest.raises(AttributeError):
+            w.gh_fit = (fit, 12.0)
+        assert w.gh_fit is None and w.gh_calibration is None
+        w.accept_gh_fit(fit, 12.0)
+        assert w.gh_fit == (fit, 12.0) and w.gh_calibration == fit.to_metadata(12.0)
+        assert np.array_equal(w.gh_center_m, centre) and w.L == pytest.approx(np.linalg.norm(local))
+        p_ref, _ = w.reference_flange_pose([0, 0, 90])
+        np.testing.assert_allclose(p_ref, centre + w.placement.R @ [0, 0, -w.L], atol=1e-12)
+        assert np.array_equal(w.estimator.gh, centre)
+    finally:
+        w.close()
