@@ -146,8 +146,9 @@ def test_unreachable_path_refused_before_anything_moves(world):
 def test_reference_twist_is_the_derivative_of_the_reference_pose(world):
     a = np.array([10.0, 40.0, 100.0])
     da = np.array([3.0, -4.0, 5.0])
-    world._set_reference(a, da)
-    v, w_ = world._v_r.copy(), world._w_r.copy()
+    ctl = world.controller
+    ctl._set_reference(a, da)
+    v, w_ = ctl._v_r.copy(), ctl._w_r.copy()
     h = 1e-5
     p1, R1 = world.reference_flange_pose(a)
     p2, R2 = world.reference_flange_pose(a + da * h)
@@ -203,21 +204,22 @@ def test_fast_law_is_eqs_5_to_7(world):
     from bullet_therapy import impedance as imp
     world.set_mode("therapy")
     world.settle([0, 10, 95], duration_s=0.2)
-    world._set_reference(np.array([0.0, 12.0, 96.0]), np.array([0.0, 3.0, -2.0]))
-    world._slow_update()
+    ctl = world.controller
+    ctl._set_reference(np.array([0.0, 12.0, 96.0]), np.array([0.0, 3.0, -2.0]))
+    ctl._slow_update()
     st = p.getJointStates(world.robot, list(range(7)), physicsClientId=world.cid)
     q = np.array([s[0] for s in st])
     qd = np.array([s[1] for s in st])
     pf, Rf = iiwa.fk(q)
-    J = world._J
-    e = iiwa.pose_error(world._p_r, world._R_r, pf, Rf)
-    e_dot = np.concatenate([world._v_r, world._w_r]) - J @ qd
+    J = ctl._J
+    e = iiwa.pose_error(ctl._p_r, ctl._R_r, pf, Rf)
+    e_dot = np.concatenate([ctl._v_r, ctl._w_r]) - J @ qd
     K = imp.stiffness(400.0, 20.0)
     D = imp.damping_unit_mass(K)
     N = imp.nullspace_projector(J)
-    tau = imp.impedance_torque(J, e, e_dot, K, D, N, world._q_r - q, qd, 10.0, 2 * np.sqrt(10.0),
-                               tau_extra=world._g + world._tau_ff)
-    tau_world = world._Gt @ np.concatenate([q, qd, [0.0]]) + world._ct
+    tau = imp.impedance_torque(J, e, e_dot, K, D, N, ctl._q_r - q, qd, 10.0, 2 * np.sqrt(10.0),
+                               tau_extra=ctl._g + ctl._tau_ff)
+    tau_world = ctl._Gt @ np.concatenate([q, qd, [0.0]]) + ctl._ct
     assert np.allclose(tau_world, tau, atol=1e-5)
     assert np.allclose(D, np.diag([40.0] * 3 + [2 * np.sqrt(20.0)] * 3))
 
@@ -240,3 +242,25 @@ def test_the_world_is_what_the_session_loop_calls(world):
         have.bind(*[None] * len(required))            # and asks for no more than the loop gives
     for attr in ("gh_center_m", "gh_calibration", "gh_offset_mm"):   # what the metadata reads
         getattr(world, attr)
+
+
+def test_a_calibration_is_taken_by_the_world_not_set_on_it():
+    """The fit comes back through accept_gh_fit: the world then assumes the fitted centre and
+    the fitted distance to the elbow frame (reference mapping and estimate) and reports it;
+    gh_fit is read-only."""
+    from bullet_therapy.gh_calibration import GHFit
+    centre, local = np.array([-0.45, 0.62, 0.66]), np.array([0.01, -0.02, 0.33])
+    fit = GHFit(tuple(centre), tuple(local), 0.4, 50.0, "score", 300)
+    w = TherapyWorld(side="left")
+    try:
+        with pytest.raises(AttributeError):
+            w.gh_fit = (fit, 12.0)
+        assert w.gh_fit is None and w.gh_calibration is None
+        w.accept_gh_fit(fit, 12.0)
+        assert w.gh_fit == (fit, 12.0) and w.gh_calibration == fit.to_metadata(12.0)
+        assert np.array_equal(w.gh_center_m, centre) and w.L == pytest.approx(np.linalg.norm(local))
+        p_ref, _ = w.reference_flange_pose([0, 0, 90])
+        np.testing.assert_allclose(p_ref, centre + w.placement.R @ [0, 0, -w.L], atol=1e-12)
+        assert np.array_equal(w.estimator.gh, centre)
+    finally:
+        w.close()
