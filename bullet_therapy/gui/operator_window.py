@@ -43,7 +43,10 @@ import traceback
 import tkinter as tk
 from tkinter import messagebox, ttk
 
-from ..errors import BadInput
+from ..errors import EXIT_USAGE, BadInput
+from ..trials.signals import signal_exit_status
+from ..trials.silent_start import SilentInput
+from ..trials.summary import summary_line
 
 from .compare_panel import ComparePanel
 from .controller import TrialController
@@ -92,7 +95,9 @@ class OperatorApp:
         self.autostart = bool(autostart)
         self._say = say
         self.said = []                  # (stream, text) of every line for the terminal
-        self.ctl = TrialController(on_sample=self._on_sample)
+        self.silent_input = None        # the SilentInput that stopped the last trial, if one did
+        # what a trial says as it runs (a trial below real time) goes where the headless one's does
+        self.ctl = TrialController(on_sample=self._on_sample, on_notice=lambda line: self.say(line, "stderr"))
         self.signal_name = None         # "SIGINT" / "SIGTERM" once one arrived
         self.signal_status = None
         self.root = root if root is not None else tk.Tk(className="bullet_therapy")
@@ -242,6 +247,7 @@ class OperatorApp:
             if extra:
                 args = args.replace(extra={**args.extra, **extra})
             source = make_source(args)
+            self.silent_input = None
             self.ctl.open(args, source=source, sink=self.setup.open_audio(args))
         except (BadInput, ValueError, OSError) as e:
             if source is not None:
@@ -327,7 +333,7 @@ class OperatorApp:
                                          colour="#ff6b6b")
             self.set_status(f"PROTECTIVE STOP ({reason}): the robot is compliant; "
                             + (f"saved {self.saved_path}" if self.saved_path else "NOT SAVED yet"))
-        else:
+        elif self.silent_input is None:
             self.participant.set_message("Done. Thank you!", "The trial is over.")
             if self.saved_path:
                 self.set_status(f"{why}: saved {self.saved_path}")
@@ -352,13 +358,18 @@ class OperatorApp:
             saved = self.ctl.save()
         except NotSaved as e:           # the data is kept (memory, journal): the operator can retry
             self.report(str(e), title="Not saved")
+            if isinstance(e, SilentInput):
+                # nothing was recorded to keep: the participant waits; --autostart exits 2, as
+                # the headless trial does for an input silent from the start
+                self.silent_input = e
+                self.participant.set_message("Please wait", "The operator is checking the button.")
+                if self.autostart:
+                    self.exit_status = EXIT_USAGE
+                    self.root.after(10, self._destroy)
             self.refresh_controls()
             return False
-        path, arrays = saved.path, saved.arrays
-        self.say(f"{path}  duration {float(arrays['t'][-1]) if len(arrays['t']) else 0.0:.1f} s  "
-                 f"intensity_score {float(arrays['intensity_score']):.3f}  "
-                 f"map_score {float(arrays['map_score']):.3f}  "
-                 f"map_score_layer {float(arrays['map_score_layer']):.3f}")
+        path = saved.path
+        self.say(summary_line(saved))   # the headless trial's line: one function writes both
         if saved.note:
             self.say(f"bullet-therapy: {saved.note}", "stderr")
         self.set_status(f"saved {path}" + (f" ({saved.note})" if saved.note else ""))
@@ -421,9 +432,7 @@ class OperatorApp:
                     self.save()
                 except Exception:  # noqa: BLE001
                     pass
-            # PATCHES THE CONTROLLER (issue 22): no more physics from a broken tick; to become
-            # a controller method
-            self.ctl.driver = None
+            self.ctl.stop_driving()         # no more physics from a broken tick
         if self.protocol_panel.protocol is not None:
             self.protocol_panel.step = None
             self.protocol_panel.abandon("an internal error")
@@ -490,9 +499,7 @@ class OperatorApp:
 
     def _signalled(self, name):
         """A signal arrived (Ctrl+C in the terminal, SIGTERM): quit from Tk's loop, saving."""
-        from ..errors import EXIT_SIGINT, EXIT_SIGTERM
-
-        self.signal_status = {"SIGINT": EXIT_SIGINT, "SIGTERM": EXIT_SIGTERM}.get(name, EXIT_SIGINT)
+        self.signal_status = signal_exit_status(name)
         self.signal_name = name
         if not self.closed:
             try:

@@ -90,6 +90,9 @@ class ProtocolPanel:
         except BadInput as e:
             app.report(f"cannot start the protocol: {e}")
             return False
+        lock = p.lock()
+        if lock is not None and lock.note:      # taken over from a process that is gone
+            app.say(lock.note, "stderr")
         setup.var_participant.set(p.participant)
         done, total = p.progress()
         self.breaks = []
@@ -206,9 +209,7 @@ class ProtocolPanel:
                 app.report(f"protocol: cannot set {saved.name} aside to repeat the step: {e}")
                 moved = None
             if moved is not None:
-                app.ctl.saved_paths[:] = [moved if q == saved else q for q in app.ctl.saved_paths]
-                # PATCHES THE CONTROLLER (issue 22): to become a controller method
-                app.ctl.saved.path = moved
+                app.ctl.file_moved(moved)
                 note = f"the stopped trial is kept as {moved.name}; the step runs again"
         self._break(note)
 

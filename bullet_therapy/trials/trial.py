@@ -129,6 +129,8 @@ class Trial:
         # into a study folder: its one writer (refused while another live process writes
         # there, before even the write test touches the folder)
         lock = acquire_for(spec.out, f"trial {spec.participant}")
+        if lock is not None and lock.note and notify is not None:
+            notify(lock.note)           # taken over from a process that is gone: said in one line
         try:
             out = check_out_dir(spec.out)
             return cls._open(spec, out, lock, source, sink, accelerated_audio_note, notify)

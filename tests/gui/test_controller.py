@@ -238,7 +238,8 @@ def test_an_input_silent_from_the_start_stops_the_windows_trial_as_headless(tmp_
 @pytest.mark.gui
 def test_the_operator_sees_why_a_silent_input_stopped_the_trial(xdisplay, tmp_path, make_task, silent_board):
     """In the operator window (``--autostart``: no dialog): the status line says the headless
-    line, stderr says it once, nothing is saved and no journal is left for recover."""
+    line, stderr says it once, nothing is saved and no journal is left for recover, the
+    participant is asked to wait, and the window closes with exit 2, as the headless trial."""
     import tkinter as tk
 
     from bullet_therapy.gui.operator_window import OperatorApp
@@ -249,12 +250,15 @@ def test_the_operator_sees_why_a_silent_input_stopped_the_trial(xdisplay, tmp_pa
     try:
         assert app.pump(30, until=lambda: app.loop is not None and app.state == "running")
         silent_board.pause()
+        # --autostart closes the window 10 ms after the failed save: what the status line and
+        # the participant's window were last given is read from what they keep of it
         assert app.pump(30, until=lambda: app.ctl.save_error is not None)
-        app.pump(0.2)
-        status = app.status.cget("text")
+        status = app.last_error
         assert "no reading to speak of in the first 5 s" in status and str(silent_board.path) in status
         assert status.endswith("nothing saved: check the board and its cable")
-        assert app.last_error == status and app.saved_path is None and app.loop is None
+        assert app.saved_path is None and app.loop is None
+        assert app.participant._shown["msg"][0] == "Please wait"
+        assert app.pump(5, until=lambda: app.closed)
     finally:
         app.quit()
-    assert app.exit_status == 0 and (not out.exists() or list(out.iterdir()) == [])
+    assert app.exit_status == 2 and (not out.exists() or list(out.iterdir()) == [])

@@ -233,3 +233,23 @@ def test_a_folder_on_a_network_file_system_is_refused(tmp_path):
     check_local(tmp_path)                                   # this machine's own disk: fine
     with pytest.raises(NetworkFolder, match=r"network file system \(nfs4\).*use a local folder"):
         check_local(tmp_path, f"/dev/sda1 / ext4 rw 0 0\nserver:/x {real} nfs4 rw 0 0\n")
+
+
+def test_a_trial_taking_over_a_gone_writers_lock_says_so_in_one_line(tmp_path):
+    """A study folder whose lock names a process that is gone (DESIGN.md section 7): a trial
+    writing into it takes the lock over and says so, once, on stderr; its data is saved."""
+    study = tmp_path / "study"
+    study.mkdir()
+    (study / "study.json").write_text("{}")
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()                                  # a PID that no process has now
+    (study / ".lock").write_text(json.dumps({"pid": gone.pid, "host": socket.gethostname(),
+                                             "since": "2026-01-01T00:00:00+00:00", "by": "study"}) + "\n")
+    task = tmp_path / "tiny.json"
+    task.write_text(json.dumps(TINY))
+    r = run("trial", "--headless", "--task", str(task), "--audio", "none", "--out", str(study / "sub-01"))
+    assert r.returncode == 0, r.stderr
+    said = [line for line in r.stderr.splitlines() if "took over" in line]
+    assert len(said) == 1 and f"PID {gone.pid}" in said[0] and "a process that is gone" in said[0], r.stderr
+    assert len(list((study / "sub-01").glob("*.npz"))) == 1
+    assert (study / ".lock").read_text() == "released\n"
