@@ -111,9 +111,11 @@ def run_study(spec, progress=None, note=None):
         raise UsageError(f"bullet-therapy study: --out: {out} exists and is not a folder")
     out.mkdir(parents=True, exist_ok=True)
     lock = acquire(out, "study")
+    note = note or (lambda line: None)
     try:
-        return _run_locked(spec, out, tasks, lock, progress or (lambda done, total: None),
-                           note or (lambda line: None))
+        if lock.note:               # taken over from a process that is gone: said in one line
+            note(lock.note)
+        return _run_locked(spec, out, tasks, lock, progress or (lambda done, total: None), note)
     finally:
         lock.release()
 

@@ -184,7 +184,7 @@ def test_egl_draws_the_3d_view_without_any_window_where_tinyrenderer_does(tmp_pa
 
 
 def test_the_renderer_choices_are_the_worlds():
-    from bullet_therapy.trials import trial
     from bullet_therapy.sim import world
+    from bullet_therapy.trials import spec
 
-    assert trial.RENDERERS == world.RENDERERS
+    assert spec.RENDERERS == world.RENDERERS      # what TrialSpec accepts is what the world draws with
