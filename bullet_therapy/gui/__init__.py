@@ -10,7 +10,8 @@
   redraw, Tk-free) and `recovery_offer`; the trial itself is `controller`'s;
 - `participant_window.ParticipantWindow`: the participant's monitor (their input, their
   shoulder state and the robot's path; never the map);
-- `runner.RealtimeDriver`: the session loop paced to the wall clock from Tk's ``after()``;
+- `rate_meter.RateMeter`: how often the window does something (frames drawn, images put); the
+  trial itself is paced by `bullet_therapy.trials.pacing.RealtimeDriver`, from Tk's ``after()``;
 - `map_view`, `widgets`: drawing.
 
 `run` is what ``bullet_therapy.commands.app.run_gui`` calls when there is a display. Installed as

@@ -1,7 +1,7 @@
 """The operator's window: set up a trial, watch the map grow, stop the robot.
 
 One Tk thread runs everything: the session loop (`bullet_therapy.trials.loop.TrialLoop`, paced to
-the wall clock by `gui.runner.RealtimeDriver` from ``after()``), the drawing of both windows,
+the wall clock by `trials.pacing.RealtimeDriver` from ``after()``), the drawing of both windows,
 and the forwarding of the participant's key and slider events to their input source. A serial
 board's reader thread only fills its own slot (`bullet_therapy.devices.inputs.serial`). The GUI owns
 no science: the map, the beep law, the safety logic, the file format are the core's.
@@ -59,7 +59,7 @@ from .maps_panel import MapsPanel
 from .participant_window import ParticipantWindow
 from .protocol_panel import ProtocolPanel
 from .recovery_offer import offer_recovery
-from .runner import RateMeter
+from .rate_meter import RateMeter
 from .setup_panel import AUDIO_CHOICES, INPUT_CHOICES, TASK_CHOICES, SetupPanel, input_kind
 from .widgets import apply_styles
 

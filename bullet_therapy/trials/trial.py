@@ -1,4 +1,4 @@
-"""One trial, from its typed description to its saved file: `TrialSpec` and `Trial`.
+"""One trial, from its typed description to its saved file: `Trial`, the one lifecycle.
 
 `TrialSpec` is everything a trial is run with (task, arm, participant, run, seed, input,
 audio, timing, limits, output folder), built once: by the command line (`spec_from_args`),
