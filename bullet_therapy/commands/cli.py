@@ -14,7 +14,7 @@ import traceback
 from ..errors import (EXIT_INTERNAL, EXIT_NOT_SAVED, EXIT_OK, EXIT_PROTECTIVE_STOP,  # noqa: F401
                      EXIT_SIGINT, EXIT_SIGTERM, EXIT_USAGE, BadInput, NotSaved, UsageError)
 
-from .trial_options import (Parser, add_trial_options, join_negative_values, nonneg_int, positive_float,
+from .trial_options import (Parser, add_trial_options, flag_message, join_negative_values, nonneg_int, positive_float,
                             positive_int, serial_port, spec_from_args)
 
 SUBCOMMANDS = ("gui", "trial", "study", "analyze", "replay", "recover", "calibrate", "export",
@@ -236,7 +236,10 @@ def main(argv=None):
         args = build_parser().parse_args(join_negative_values(argv))
         return int(HANDLERS[args.command](args) or 0)
     except UsageError as e:
-        print(str(e), file=sys.stderr)
+        from ..trials.spec import SpecError
+
+        # a trial setting refused (by the spec, or when the trial opens): named by its option
+        print(flag_message(e) if isinstance(e, SpecError) else str(e), file=sys.stderr)
         return EXIT_USAGE
     except BadInput as e:
         # Task files, session files, limits: the message already names the thing and field.

@@ -39,7 +39,7 @@ from ..storage.session_file import (SessionExistsError, next_run, session_path, 
 from .pacing import RealtimeFactor, Unpaced, WallClock
 from .signals import interrupts_end
 from .silent_start import SilentStart
-from .spec import AUDIO_CHOICES, LIVE_AUDIO, MAX_TRIAL_S, TrialSpec  # noqa: F401 - TrialSpec: its old home
+from .spec import AUDIO_CHOICES, LIVE_AUDIO, MAX_TRIAL_S, SpecError, TrialSpec  # noqa: F401 - TrialSpec: its old home
 
 __all__ = ["TrialSpec", "Trial", "Saved", "JournalRecorder", "check_out_dir", "open_input", "open_sink",
            "interrupts_end", "strain_map_record", "RealtimeFactor",
@@ -72,14 +72,14 @@ def check_out_dir(out):
     writable, found before a trial runs."""
     out = Path(out)
     if out.exists() and not out.is_dir():
-        raise UsageError(f"--out: {out}: is a file, not a folder")
+        raise SpecError("out", f"{out}: is a file, not a folder")
     try:
         out.mkdir(parents=True, exist_ok=True)
         fd, probe = tempfile.mkstemp(dir=out, prefix=".write-test-")
         os.close(fd)
         os.unlink(probe)
     except OSError as e:
-        raise UsageError(f"--out: {out}: cannot write there ({e.strerror or e})") from None
+        raise SpecError("out", f"{out}: cannot write there ({e.strerror or e})") from None
     return out
 
 
@@ -89,8 +89,8 @@ def _refuse_taken_run(out, participant, label, run):
     path = session_path(out, participant, label, run)
     for p in (path, path.with_suffix(".journal")):
         if p.exists():
-            raise UsageError(f"--run {run}: {p} exists (a session is never overwritten; leave out "
-                             "--run for the next free run)")
+            raise SpecError("run", f"{run}: {p} exists (a session is never overwritten; leave it out "
+                                   "for the next free run)")
 
 
 class Trial:
@@ -155,7 +155,7 @@ class Trial:
         else:
             spec = spec.replace(run=next_run(out, spec.participant, task.label))
         if spec.duration_s is not None and (task.has_reference or task.familiarisation):
-            raise UsageError("bullet-therapy: --duration is for free mode; a task runs its own path")
+            raise SpecError("duration_s", "is for free mode; a task runs its own path")
         length = spec.duration_s if spec.duration_s is not None else task.duration_s
         if length > MAX_TRIAL_S:
             n = length / spec.t_s
@@ -166,7 +166,7 @@ class Trial:
 
             problem = gl_display_problem()      # before p.connect(p.GUI), which can end the process
             if problem:
-                raise UsageError(f"--pybullet-gui: {problem}")
+                raise SpecError("pybullet_gui", problem)
         patient = None
         if spec.patient is not None:
             from ..patient import load_patient
@@ -174,7 +174,7 @@ class Trial:
             patient = load_patient(spec.patient)
             if source is not None or spec.input != "sim":
                 used = source.name if source is not None else spec.input
-                raise UsageError(f"--patient: a simulated patient presses for themselves; it cannot be "
+                raise SpecError("patient", "a simulated patient presses for themselves; it cannot be "
                                  f"used with the human input {used!r} (leave --input at sim)")
             if spec.audio == "auto":
                 spec = spec.replace(audio="none")     # a patient feels; no beeps to play

@@ -121,3 +121,21 @@ def test_the_gui_says_the_set_up_panel_s_label():
     for field in ("participant", "side", "task", "run", "input", "audio", "volume", "out", "renderer",
                   "calibrate_shoulder"):
         assert FIELD_LABELS[field] in shown, field
+
+
+def test_what_the_trial_refuses_when_it_opens_carries_the_field_too(tmp_path):
+    """Refusals that need the task or the folder (found by `Trial.open`, before any world is
+    built) are `SpecError`s as well: the command line names the option, the GUI the label."""
+    from bullet_therapy.commands.trial_options import flag_message
+    from bullet_therapy.trials.trial import Trial
+
+    a_file = tmp_path / "a_file"
+    a_file.write_text("")
+    cases = [(TrialSpec(task="A", out=str(a_file)), "out", f"--out: {a_file}: is a file, not a folder"),
+             (TrialSpec(task="A", duration_s=5.0, out=str(tmp_path / "runs")), "duration_s",
+              "--duration: is for free mode; a task runs its own path")]
+    for spec, field, line in cases:
+        with pytest.raises(SpecError) as e:
+            Trial.open(spec)
+        assert e.value.field == field and flag_message(e.value) == line
+        assert spec_error_text(e.value) == f"{FIELD_LABELS[field]}: {e.value.detail}"

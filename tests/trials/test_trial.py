@@ -75,7 +75,7 @@ def test_an_explicit_run_that_exists_is_refused_before_anything_runs(tmp_path, s
     r = cli("trial", "--headless", "--task", short_task, "--run", "1", "--audio", "none", "--out", str(out),
             timeout=300)
     assert r.returncode == 2 and r.stdout == ""
-    assert len(r.stderr.strip().splitlines()) == 1 and "--run 1" in r.stderr and "exists" in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and "--run: 1: " in r.stderr and "exists" in r.stderr
     assert sorted(p.name for p in out.iterdir()) == ["sub-01_task-short_run-1.npz"]   # nothing run
     assert time.perf_counter() - t0 < 20
     # a run set aside (.broken) or a side file does not count: the study's redo still works
