@@ -250,3 +250,20 @@ def pytest_sessionfinish(session):
         import sys
 
         Path(out).write_text(json.dumps({m: m in sys.modules for m in ("pybullet", "tkinter", "_tkinter")}))
+
+
+@pytest.fixture(scope="session")
+def finished_study(tmp_path_factory):
+    """One finished study, the suite's shared one (read it, or copy it to change it): 1
+    participant, familiarisation and the 2 s task `study_helpers.TINY`, seed 4, run through
+    the real command line. Returns (the study folder, the task file)."""
+    from study_helpers import TINY, run
+
+    root = tmp_path_factory.mktemp("finished_study")
+    task = root / "tiny.json"
+    task.write_text(json.dumps(TINY))
+    out = root / "study"
+    r = run("study", "--participants", "1", "--repetitions", "1", "--tasks", str(task), "--out", str(out),
+            "--seed", "4")
+    assert r.returncode == 0, r.stderr
+    return out, task

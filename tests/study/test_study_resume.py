@@ -22,19 +22,6 @@ pytestmark = [pytest.mark.sim, pytest.mark.cli]
 PLANNED = ["sub-01/sub-01_task-fam_run-1.npz", "sub-01/sub-01_task-tiny_run-1.npz"]
 
 
-@pytest.fixture(scope="module")
-def done(tmp_path_factory):
-    """A finished study: 1 participant, familiarisation and one 2 s task."""
-    root = tmp_path_factory.mktemp("resume")
-    task = root / "tiny.json"
-    task.write_text(json.dumps(TINY))
-    out = root / "study"
-    r = run("study", "--participants", "1", "--repetitions", "1", "--tasks", str(task), "--out", str(out),
-            "--seed", "4")
-    assert r.returncode == 0, r.stderr
-    return out, task
-
-
 def args_of(out, task, *more):
     return ("study", "--participants", "1", "--repetitions", "1", "--tasks", str(task), "--out", str(out),
             "--seed", "4", *more)
@@ -46,8 +33,8 @@ def snapshot(out):
 
 
 @pytest.fixture
-def copy(done, tmp_path):
-    out, task = done
+def copy(finished_study, tmp_path):
+    out, task = finished_study
     shutil.copytree(out, tmp_path / "study")
     local = tmp_path / "tiny.json"
     shutil.copy(task, local)
