@@ -40,13 +40,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from bullet_therapy.gh_calibration import (CalibrationError, check_calibration,  # noqa: E402
                                            MAX_RESIDUAL_MM, MIN_CONDITION)
-from bullet_therapy.inputs import SimInput  # noqa: E402
-from bullet_therapy.progress import ProgressBar  # noqa: E402
+from bullet_therapy.devices.inputs.base import SimInput  # noqa: E402
+from bullet_therapy.commands.progress import ProgressBar  # noqa: E402
 from bullet_therapy.reachability import UnreachableError  # noqa: E402
-from bullet_therapy.session import SessionConfig, TrialLoop  # noqa: E402
+from bullet_therapy.trials.loop import TrialLoop  # noqa: E402
+from bullet_therapy.trials.spec import TrialSpec, session_config  # noqa: E402
 from bullet_therapy.shoulder import BraceTie, UPPER_ARM_M, asl_to_shoulder_frame  # noqa: E402
 from bullet_therapy.tasks import load_task  # noqa: E402
-from bullet_therapy.world import HumanArm, TherapyWorld, p  # noqa: E402
+from bullet_therapy.sim.world import HumanArm, TherapyWorld, p  # noqa: E402
 
 TASKS = ("A", "B", "C")
 NOISE_DEG = (0.01, 0.05)
@@ -98,12 +99,13 @@ def cases(seed, quick=False):
 def run_task(w, name, side):
     """RMS [AR, PE, SE] (deg) of the estimate along one task through the session loop, or None
     when the robot's reachability check refuses it."""
-    loop = TrialLoop(load_task(name), w, SimInput(), SessionConfig(side=side))
+    loop = TrialLoop(load_task(name), w, SimInput(), session_config(TrialSpec(side=side), load_task(name), None))
     try:
         loop.begin()
     except UnreachableError:
         return None
-    loop.run()
+    while not loop.done:
+        loop.advance(loop.n_total)
     arrays, _ = loop.result()
     e = arrays["alpha_hat_deg"] - arrays["alpha_true_deg"]
     return np.sqrt(np.mean(e ** 2, axis=0))
