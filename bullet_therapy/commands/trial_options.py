@@ -39,6 +39,7 @@ nonneg_int = _number(int, lambda v: v >= 0, "a whole number >= 0")
 positive_int = _number(int, lambda v: v >= 1, "a whole number >= 1")
 level = _number(float, lambda v: 0 < v <= 1, "a level in (0, 1]")
 nonneg_float = _number(float, lambda v: 0 <= v < float("inf"), "a number >= 0")
+finite_float = _number(float, lambda v: abs(v) < float("inf"), "a number")
 
 
 def _gh_offset(text):
@@ -56,7 +57,7 @@ def _gh_offset(text):
 
 #: Options whose value may itself start with "-" (a negative number first): argparse would
 #: take ``--gh-offset-mm -50,0,0`` for an option without its value.
-_NEGATIVE_VALUE_OPTIONS = ("--gh-offset-mm",)
+_NEGATIVE_VALUE_OPTIONS = ("--gh-offset-mm", "--brace-mount-error-deg")
 
 
 def join_negative_values(argv):
@@ -150,6 +151,12 @@ def add_trial_options(p):
     opt("--gh-offset-mm", type=_gh_offset, default=None, metavar="A,S,L",
         help="simulation: the person's true GH centre displaced anterior, superior, lateral (mm) "
              "from where the robot assumes it (overrides a patient file's)")
+    opt("--brace-mount-error-deg", type=finite_float, default=None, metavar="X",
+        help="simulation: the brace clamped X deg about the humerus off where the robot assumes "
+             "it (-20 to 20); the robot does not know it")
+    opt("--encoder-noise-deg", type=nonneg_float, default=None, metavar="X",
+        help="simulation: Gaussian noise of X deg (sd, at most 2) on every joint angle the robot "
+             "reads for its estimate and calibration, drawn from --seed")
     opt("--calibrate-shoulder", action="store_true",
         help="before the task, move the arm about the start pose and fit the GH centre "
              "(functional joint-centre method); the fitted centre is then used everywhere")

@@ -47,6 +47,8 @@ FIELD_LABELS = {
     "notes": "notes",
     "extra": "session metadata",
     "patient": "simulated patient",
+    "brace_mount_error_deg": "brace mounting error (simulation)",
+    "encoder_noise_deg": "encoder noise (simulation)",
     "gh_offset_mm": "GH offset",
     "strain_map": "strain map",
 }

@@ -29,7 +29,8 @@ from ..errors import UsageError
 from ..storage.session_file import sanitize_label
 
 __all__ = ["TrialSpec", "SpecError", "session_config", "trial_mode", "LIVE_AUDIO", "AUDIO_CHOICES",
-           "RENDERERS", "MAX_TRIAL_S", "MAX_GH_OFFSET_MM"]
+           "RENDERERS", "MAX_TRIAL_S", "MAX_GH_OFFSET_MM",
+           "MAX_MOUNT_ERROR_DEG", "MAX_ENCODER_NOISE_DEG"]
 
 LIVE_AUDIO = ("simpleaudio", "sounddevice")
 AUDIO_CHOICES = ("auto",) + LIVE_AUDIO + ("wav", "none")
@@ -41,6 +42,10 @@ MAX_TRIAL_S = 4 * 3600.0
 #: What draws the operator window's 3-D view (`bullet_therapy.sim.world.RENDERERS`, named here
 #: without importing PyBullet).
 RENDERERS = ("tiny", "auto", "egl")
+#: The simulated brace's mounting error and encoder noise the spec accepts (deg): a brace
+#: clamped further off, or encoders noisier, would be a different device, not an error of one.
+MAX_MOUNT_ERROR_DEG = 20.0
+MAX_ENCODER_NOISE_DEG = 2.0
 #: Largest simulated GH offset (`bullet_therapy.patient.MAX_GH_OFFSET_MM`).
 MAX_GH_OFFSET_MM = 50.0
 
@@ -100,6 +105,11 @@ class TrialSpec:
     # A strain map in the partner group's layout, shown beside the discomfort map
     # (`bullet_therapy.storage.strain_map`); None: none.
     strain_map: str | None = None
+    # Simulation only (DESIGN.md section 7): the brace clamped this far about the humerus off
+    # where the robot assumes it (deg), and Gaussian noise on the joint angles the robot reads
+    # for estimation (deg); None: not simulated (recorded as null).
+    brace_mount_error_deg: float | None = None
+    encoder_noise_deg: float | None = None
 
     def __post_init__(self):
         if not (isinstance(self.participant, str) and PARTICIPANT_RE.fullmatch(self.participant)):
@@ -130,6 +140,12 @@ class TrialSpec:
             if math.hypot(*off) > MAX_GH_OFFSET_MM:
                 raise SpecError("gh_offset_mm", f"|offset| = {math.hypot(*off):.4g} mm; at most "
                                 f"{MAX_GH_OFFSET_MM:g} mm")
+        for name, limit, low in (("brace_mount_error_deg", MAX_MOUNT_ERROR_DEG, -MAX_MOUNT_ERROR_DEG),
+                                 ("encoder_noise_deg", MAX_ENCODER_NOISE_DEG, 0.0)):
+            v = getattr(self, name)
+            if v is not None and not (isinstance(v, (int, float)) and not isinstance(v, bool)
+                                      and math.isfinite(v) and low <= v <= limit):
+                raise SpecError(name, f"{v!r} deg: expected a number from {low:g} to {limit:g} deg")
         if self.audio not in AUDIO_CHOICES:
             raise SpecError("audio", f"expected one of {', '.join(AUDIO_CHOICES)}, got {self.audio!r}")
         try:
@@ -163,4 +179,6 @@ def session_config(spec, task, run, source=None, sink=None, strain_map=None):
                          mode=trial_mode(task), discomfort_stop=spec.discomfort_stop,
                          hold_timeout_s=spec.hold_timeout_s, hold_delay_s=spec.hold_delay_s,
                          hold_gain=spec.hold_gain, hold_margin_s=spec.hold_margin_s,
-                         hold_gap_s=spec.hold_gap_s, strain_map=strain_map, extra=dict(spec.extra))
+                         hold_gap_s=spec.hold_gap_s, strain_map=strain_map,
+                         extra={"brace_mount_error_deg": spec.brace_mount_error_deg,
+                                "encoder_noise_deg": spec.encoder_noise_deg, **spec.extra})

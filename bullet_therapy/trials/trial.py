@@ -33,7 +33,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from ..errors import NotSaved, UsageError
-from ..shoulder import asl_to_shoulder_frame
+from ..shoulder import BraceTie, asl_to_shoulder_frame
 from ..storage.session_file import (SessionExistsError, next_run, session_path, write_new_session,
                                     write_session)
 from .pacing import RealtimeFactor, Unpaced, WallClock
@@ -210,8 +210,12 @@ class Trial:
             if any(gh_offset_mm):
                 human = HumanArm.with_elbow_distance(gh_offset_m=tuple(
                     float(v) / 1000.0 for v in asl_to_shoulder_frame(gh_offset_mm, spec.side)))
+            # the brace as it is really clamped, when the simulation puts it off the robot's
+            # assumption (BraceTie(), mount 0); the encoders' noise is drawn from the trial's seed
+            true_tie = BraceTie(mount_deg=float(spec.brace_mount_error_deg)) if spec.brace_mount_error_deg else None
             world = TherapyWorld(side=spec.side, gui=spec.pybullet_gui, seed=0, human=human,
-                                 panels=spec.pybullet_panels, renderer=spec.renderer)
+                                 panels=spec.pybullet_panels, renderer=spec.renderer, true_tie=true_tie,
+                                 encoder_noise_deg=float(spec.encoder_noise_deg or 0.0), noise_seed=spec.seed)
             opened.append(world)
             loop = TrialLoop(task, world, source, config, audio=sink, recorder=JournalRecorder(out, lock))
         except BaseException:
