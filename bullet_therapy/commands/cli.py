@@ -14,7 +14,8 @@ import traceback
 from ..errors import (EXIT_INTERNAL, EXIT_NOT_SAVED, EXIT_OK, EXIT_PROTECTIVE_STOP,  # noqa: F401
                      EXIT_SIGINT, EXIT_SIGTERM, EXIT_USAGE, BadInput, NotSaved, UsageError)
 
-from .trial_options import (Parser, add_trial_options, flag_message, join_negative_values, nonneg_int, positive_float,
+from .trial_options import (Parser, add_trial_options, finite_float, flag_message, join_negative_values,
+                            nonneg_float, nonneg_int, positive_float,
                             positive_int, serial_port, spec_from_args)
 
 SUBCOMMANDS = ("gui", "trial", "study", "analyze", "replay", "recover", "calibrate", "export",
@@ -73,6 +74,12 @@ def build_parser():
                    help="the treated arm of every participant. Default: left")
     p.add_argument("--jobs", type=positive_int, default=1, metavar="J",
                    help="participants run in J parallel processes. Default: 1")
+    p.add_argument("--brace-mount-error-deg", type=finite_float, default=None, metavar="X",
+                   help="simulation: every trial's brace clamped X deg about the humerus off where the "
+                        "robot assumes it (-20 to 20)")
+    p.add_argument("--encoder-noise-deg", type=nonneg_float, default=None, metavar="X",
+                   help="simulation: Gaussian noise of X deg (sd, at most 2) on the joint angles the robot "
+                        "reads for its estimate, drawn from each trial's seed")
 
     p = sub.add_parser("analyze", help="Table I and figures from a folder of sessions",
                        description="Scores, Table I, Figs. 6-7 and delay-compensated maps.")
@@ -175,7 +182,9 @@ def _cmd_study(args):
     return study_command(StudySpec(participants=args.participants, repetitions=args.repetitions,
                                    out=args.out, tasks=args.tasks, seed=args.seed, audio=args.audio,
                                    side=args.side, jobs=args.jobs, patients=args.patients,
-                                   calibrate_shoulder=args.calibrate_shoulder, redo=args.redo))
+                                   calibrate_shoulder=args.calibrate_shoulder, redo=args.redo,
+                                   brace_mount_error_deg=args.brace_mount_error_deg,
+                                   encoder_noise_deg=args.encoder_noise_deg))
 
 
 def _cmd_analyze(args):

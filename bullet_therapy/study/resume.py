@@ -28,7 +28,7 @@ from ..storage.session_file import SessionFileError, read_session
 from ..trial_end import ended_by, needs_rerun
 from .manifest import MANIFEST_SCHEMA, set_aside
 from .manifest import now as _now
-from .spec import CALIBRATED_RUN_OFFSET, PATIENTS_DIR
+from .spec import CALIBRATED_RUN_OFFSET, PATIENTS_DIR, SIMULATION_OPTIONS
 
 __all__ = ["check_existing", "refuse_changes", "new_plan", "write_patients", "triage"]
 
@@ -82,6 +82,11 @@ def refuse_changes(out, manifest, options, hashes, models, patients):
     for key in ("seed", "side", "audio"):
         if key in old and old[key] != options[key]:
             raise UsageError(f"bullet-therapy study: {out} holds a study run with --{key} {old[key]}{how}")
+    for key in SIMULATION_OPTIONS:
+        if old.get(key) != options.get(key):
+            said = f"with --{key.replace('_', '-')} {old[key]}" if old.get(key) is not None else \
+                f"without --{key.replace('_', '-')}"
+            raise UsageError(f"bullet-therapy study: {out} holds a study run {said}{how}")
     was = bool(old.get("calibrate_shoulder", False))
     if was != bool(options.get("calibrate_shoulder", False)):
         raise UsageError(f"bullet-therapy study: {out} holds a study run {'with' if was else 'without'} "

@@ -73,6 +73,10 @@ def _study_audio(choice):
                      "plays no live sound; use --audio wav (a track beside each file) or none")
 
 
+#: The trial options of the simulation a study hands to every trial (DESIGN.md section 7).
+SIMULATION_OPTIONS = ("brace_mount_error_deg", "encoder_noise_deg")
+
+
 @dataclass(frozen=True)
 class StudySpec:
     """What a study is run with (``bullet-therapy study``'s options), built once by the CLI;
@@ -89,6 +93,9 @@ class StudySpec:
     patients: int = 0
     calibrate_shoulder: bool = False    # the participants' trials (a patient's raw trials never are)
     redo: bool = False                  # run every planned trial again, the old files set aside
+    # simulation options of every trial (`TrialSpec`'s); None: not simulated
+    brace_mount_error_deg: float | None = None
+    encoder_noise_deg: float | None = None
 
     def __post_init__(self):
         # the command line leaves --participants out (None) when only --patients are run
@@ -110,6 +117,10 @@ class StudySpec:
         if self.side not in ("left", "right"):
             raise UsageError(f"bullet-therapy study: --side: expected left or right, got {self.side!r}")
         _study_audio(self.audio)
+        from ..trials.spec import TrialSpec
+
+        # checked as each trial's spec checks them (a SpecError naming the field)
+        TrialSpec(brace_mount_error_deg=self.brace_mount_error_deg, encoder_noise_deg=self.encoder_noise_deg)
 
     @property
     def trial_audio(self):
@@ -124,6 +135,9 @@ class StudySpec:
             options["calibrate_shoulder"] = True
         if self.patients:
             options["patients"] = self.patients
+        for key in SIMULATION_OPTIONS:
+            if getattr(self, key) is not None:
+                options[key] = getattr(self, key)
         return options
 
     def command_line(self):
@@ -135,6 +149,9 @@ class StudySpec:
             parts[4:4] = ["--patients", str(self.patients)]
         if self.calibrate_shoulder:
             parts.append("--calibrate-shoulder")
+        for key in SIMULATION_OPTIONS:
+            if getattr(self, key) is not None:
+                parts += ["--" + key.replace("_", "-"), str(getattr(self, key))]
         if self.redo:
             parts.append("--redo")
         return " ".join(parts)

@@ -44,6 +44,8 @@ class StudyJob:
     calibrate_shoulder: bool    # the participants' trials
     twin_offset: int            # a calibrated twin's run is this + the repetition
     lock: dict | None           # the study's lock (`study_lock.under_lock`)
+    brace_mount_error_deg: float | None = None    # every trial's simulation options
+    encoder_noise_deg: float | None = None
 
 
 class StopFlag:
@@ -114,6 +116,8 @@ def _run_one(spec, job):
         trial_spec = TrialSpec(task=spec.task, participant=spec.participant, run=spec.run,
                                seed=spec.seed, side=job.side, audio=job.audio, input="sim",
                                out=str(sub_dir), extra=extra, calibrate_shoulder=job.calibrate_shoulder,
+                               brace_mount_error_deg=job.brace_mount_error_deg,
+                               encoder_noise_deg=job.encoder_noise_deg,
                                notes=f"simulated study, participant {spec.number}, repetition {spec.run}")
         source = SimInput(model, seed=spec.seed)
     else:
@@ -129,6 +133,8 @@ def _run_one(spec, job):
                                seed=spec.seed, side=job.side, audio=job.audio, input="sim",
                                out=str(sub_dir), extra=extra, patient=str(out_dir / spec.patient),
                                calibrate_shoulder=spec.calibrate,
+                               brace_mount_error_deg=job.brace_mount_error_deg,
+                               encoder_noise_deg=job.encoder_noise_deg,
                                notes=f"simulated study, patient {spec.participant}, {what}")
         source = None
     if _stopped():

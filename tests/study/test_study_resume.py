@@ -170,3 +170,27 @@ def test_progress_into_a_file_counts_whole_trials_and_keeps_talking():
     for k in range(0, 1001):
         bar.update(k / 10)
     assert len(s.getvalue().splitlines()) == 5 and "12.5" not in s.getvalue() and "100/100 %" in s.getvalue()
+
+
+def test_the_simulation_options_reach_every_trial_and_a_resume_may_not_change_them(tmp_path, copy):
+    """``study --brace-mount-error-deg X --encoder-noise-deg Y`` (DESIGN.md section 7): every
+    trial records them; resuming a study run without them, with them, is refused in one line."""
+    out, task = copy
+    r = run(*args_of(out, task, "--encoder-noise-deg", "0.1"))
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert "holds a study run without --encoder-noise-deg" in r.stderr
+    fresh = tmp_path / "fresh"
+    r = run(*args_of(fresh, task, "--brace-mount-error-deg", "-2", "--encoder-noise-deg", "0.1"))
+    assert r.returncode == 0, r.stderr
+    files = sorted(fresh.rglob("*.npz"))
+    assert [p.relative_to(fresh).as_posix() for p in files] == PLANNED
+    for p in files:
+        meta = read_session(p).metadata
+        assert (meta["brace_mount_error_deg"], meta["encoder_noise_deg"]) == (-2.0, 0.1)
+    plan = json.loads((fresh / MANIFEST_NAME).read_text())
+    assert plan["options"]["brace_mount_error_deg"] == -2.0 and "--encoder-noise-deg 0.1" in plan["command"]
+    r = run(*args_of(fresh, task, "--brace-mount-error-deg", "-1", "--encoder-noise-deg", "0.1"))
+    assert r.returncode == 2 and "holds a study run with --brace-mount-error-deg -2.0" in r.stderr, r.stderr
+    r = run(*args_of(fresh, task, "--brace-mount-error-deg", "30"))
+    assert r.returncode == 2 and "--brace-mount-error-deg: 30.0 deg: expected a number from -20 to 20 deg" \
+        in r.stderr, r.stderr
