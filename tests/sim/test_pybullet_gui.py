@@ -42,9 +42,11 @@ def gl_display():
 
 @pytest.fixture
 def tiny_task(tmp_path):
+    # 7 s of path in real time (24 deg at 4 deg/s and 1 s of ramps): on a loaded machine the
+    # window must outlive finding it, the scene's 3 s and the screenshot
     path = tmp_path / "tiny.json"
     path.write_text(json.dumps({"name": "tiny", "start_deg": [0, 40, 90],
-                                "waypoints_deg": [[0, 40, 90], [0, 52, 90]], "speed_deg_s": 4.0,
+                                "waypoints_deg": [[0, 40, 90], [0, 64, 90]], "speed_deg_s": 4.0,
                                 "clouds": [{"center_deg": [0, 46, 90], "intensity": 0.9}]}))
     return str(path)
 
