@@ -1,4 +1,4 @@
-"""What `session.TrialLoop` asks of its world, as a `typing.Protocol`.
+"""What `trials.loop.TrialLoop` asks of its world, as a `typing.Protocol`.
 
 The real world is `bullet_therapy.sim.world.TherapyWorld` (PyBullet). The protocol is written out
 so that another world (the tests' kinematic ``FakeWorld``) can stand in for the loop without
@@ -18,7 +18,7 @@ from typing import Any, Protocol, Sequence, Tuple, runtime_checkable
 
 @runtime_checkable
 class World(Protocol):
-    """The calls `session.TrialLoop` makes on its world (angles in degrees, [AR, PE, SE])."""
+    """The calls `trials.loop.TrialLoop` makes on its world (angles in degrees, [AR, PE, SE])."""
 
     def check_path(self, alpha_path_deg: Any) -> Any:
         """Raise `reachability.UnreachableError` if the robot cannot follow the path."""

@@ -267,3 +267,28 @@ def finished_study(tmp_path_factory):
             "--seed", "4")
     assert r.returncode == 0, r.stderr
     return out, task
+
+
+# --------------------------------------------------------------------------- serial boards
+# The serial tests' shared fixtures (tests/devices/test_potentiometer.py, tests/commands/test_calibrate.py
+# use `config_dir` for every test: their module-level `pytestmark`).
+
+@pytest.fixture
+def board(tmp_path):
+    """A `FakeBoard` (tests/fake_board.py) at its default reading, closed after the test."""
+    from fake_board import FakeBoard
+
+    b = FakeBoard(tmp_path)
+    yield b
+    b.close()
+
+
+@pytest.fixture
+def config_dir(tmp_path, monkeypatch):
+    """Never touch the user's real calibration file; see no real serial ports."""
+    from bullet_therapy.devices.inputs.serial import port
+
+    cfg = tmp_path / "config"
+    monkeypatch.setenv("BULLET_THERAPY_CONFIG", str(cfg))
+    monkeypatch.setattr(port, "list_ports", lambda: [])
+    return cfg

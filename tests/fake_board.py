@@ -88,3 +88,4 @@ class FakeBoard:
                 os.close(self.master)
                 os.close(self.slave)
                 self.master = None
+

@@ -1,4 +1,4 @@
-"""A world without physics for `session.TrialLoop` tests that need no PyBullet.
+"""A world without physics for `trials.loop.TrialLoop` tests that need no PyBullet.
 
 It follows `bullet_therapy.world_interface.World` with the simplest kinematics: the arm is
 exactly where the reference puts it, so the estimate and the ground truth are both the last

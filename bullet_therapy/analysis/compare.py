@@ -371,7 +371,7 @@ def _summary(a, b, c, reason_short):
             f"(rose in {c.n_rose} cells, fell in {c.n_fell}, noise {c.noise:.2f}{reason_short})")
 
 
-def compare_files(paths_or_folder, out=None, participant=None, task=None, stream=None, notes=None):
+def compare_files(paths_or_folder, out=None, participant=None, task=None, notes=None):
     """Read, check, compare and write (module docstring); returns a `CompareResult`.
 
     ``paths_or_folder``: two or more session files (compared in the order given), or one
@@ -379,8 +379,7 @@ def compare_files(paths_or_folder, out=None, participant=None, task=None, stream
     time order). Raises BadInput (one line naming the file) for anything it cannot compare.
     A folder's files that are not sessions are named, one line each, in ``notes`` (a list the
     caller gives, so that it has them even when a refusal is raised; also
-    ``CompareResult.notes``). ``stream`` is not used (it was where those lines went): kept
-    until the GUI's call stops giving it.
+    ``CompareResult.notes``).
     """
     from ..storage.session_file import read_session
 

@@ -15,21 +15,6 @@ from ..errors import BadInput
 __all__ = ["ComparePanel"]
 
 
-class _Said:
-    """A text stream whose lines go to the app's terminal lines (``app.say``), on stderr."""
-
-    def __init__(self, app):
-        self.app = app
-
-    def write(self, text):
-        for line in text.splitlines():
-            if line.strip():
-                self.app.say(line, "stderr")
-
-    def flush(self):
-        pass
-
-
 class ComparePanel:
     """The compare button, in the set-up column (``setup``, a `SetupPanel`) at its next row."""
 
@@ -70,12 +55,17 @@ class ComparePanel:
         from ..analysis.compare import compare_files, last_two
 
         folder, participant, task = self.who()
+        notes = []          # files passed over, said on the terminal also when compare refuses
         try:
-            result = compare_files(last_two(folder, participant, task or "?"), stream=_Said(self.app))
+            result = compare_files(last_two(folder, participant, task or "?"), notes=notes)
         except BadInput as e:
+            for line in notes:
+                self.app.say(line, "stderr")
             self.app.set_status(f"compare: {e}")
             self.result = None
             return None
+        for line in notes:
+            self.app.say(line, "stderr")
         self.result = result
         self.app.set_status(result.line)
         png = next((p for p in result.files if p.suffix == ".png"), None)

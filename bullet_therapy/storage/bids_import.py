@@ -1,4 +1,4 @@
-"""``bullet-therapy import-bids DIR --out D``: a dataset written by `bids.export_bids` back
+"""``bullet-therapy import-bids DIR --out D``: a dataset written by `bids_export.export_bids` back
 into the same session files (`bids` describes the layout).
 
 Nothing is taken on trust. Every session is read and checked before the first is written:
@@ -14,7 +14,7 @@ Nothing is taken on trust. Every session is read and checked before the first is
   and agree with the metadata's ``t_s``): a clock in ms, whose steps are 1000 times too long,
   is refused.
 
-A refusal is one line naming the file and the field (`bids.BidsError`, exit status 2).
+A refusal is one line naming the file and the field (`bids_layout.BidsError`, exit status 2).
 """
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ __all__ = ["import_bids", "PROGRESS_BYTES"]
 #: A TSV at least this large shows a progress bar while it is read.
 PROGRESS_BYTES = 32 << 20
 #: Largest channels or events table (read whole, as text: a 4 h trial's events are about
-#: 2 MB); the motion and button tables are streamed up to `bids.MAX_BIDS_TSV_BYTES`.
+#: 2 MB); the motion and button tables are streamed up to `bids_layout.MAX_BIDS_TSV_BYTES`.
 MAX_BIDS_TABLE_BYTES = 64 << 20
 #: How far the clock's median step may stray from ``1 / SamplingFrequency`` (relative).
 CLOCK_TOLERANCE = 0.01
@@ -126,7 +126,7 @@ def _stream(path, what, header, names=None, hint="", progress=None):
 
 
 def _check_name(motion_json, m, rel, meta):
-    """The file's sub/task/run must be what `bids.export_bids` names the session it holds
+    """The file's sub/task/run must be what `bids_export.export_bids` names the session it holds
     (from its source file's name, else its metadata: `bids_layout._labels`), and the
     metadata's own (`bids_layout._check_labels`), so neither a renamed file nor a SourcePath
     edited to match it passes."""

@@ -7,7 +7,7 @@ the file again in chunks of lines: each line is checked against the number synta
 writes (``repr`` of a float, or ``n/a``), and a checked chunk is converted by numpy's own
 parser. The peak is the array plus one chunk of text.
 
-The syntax is strict (what `bids._NUMBER` accepts): ``1.5``, ``-2``, ``1e-3``, ``inf``,
+The syntax is strict (what `bids_layout`'s number syntax accepts): ``1.5``, ``-2``, ``1e-3``, ``inf``,
 ``n/a`` (NaN); not ``nan``, ``0x10``, ``1_0``, spaces or other digits than ASCII. The first
 bad line is refused naming the line and the column.
 """

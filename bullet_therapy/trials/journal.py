@@ -17,7 +17,7 @@ session file it made reads back. In a study folder `recover` holds the folder's 
 
 Format (little-endian): the magic ``b"BTJ1"``, then chunks ``kind (1 byte) | length (u32) |
 payload``: kind ``H`` a JSON header (metadata and the task), ``S`` samples (float64 rows of
-`session.SAMPLE_COLUMNS`), ``O`` beep onsets (float64), ``E`` events (JSON list). A chunk cut
+`trials.loop.SAMPLE_COLUMNS`), ``O`` beep onsets (float64), ``E`` events (JSON list). A chunk cut
 short by a crash is ignored.
 """
 

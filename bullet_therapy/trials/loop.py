@@ -124,11 +124,11 @@ class TrialLoop:
     `logged_since`).
     """
 
-    def __init__(self, task, world, source, config=None, audio=None, recorder=None):
+    def __init__(self, task, world, source, config, audio=None, recorder=None):
         self.task = task
         self.world = world
         self.source = source
-        self.config = config or SessionConfig()
+        self.config = config
         self.audio = audio
         self.recorder = recorder
         cfg = self.config

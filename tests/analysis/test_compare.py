@@ -102,7 +102,7 @@ def test_a_folder_is_ordered_by_start_time_and_the_gui_finds_the_last_two(tmp_pa
             started="2026-01-08T09:00:00+00:00")
     session(runs / "sub-02_task-A_run-1.npz", base, participant="02")
     (runs / "notes.npz").write_bytes(b"not a session")
-    r = compare_files(runs, participant="01", task="A", out=tmp_path / "out", stream=open("/dev/null", "w"))
+    r = compare_files(runs, participant="01", task="A", out=tmp_path / "out")
     assert [s.metadata["run"] for s in r.sessions] == [2, 1, 3]
     # repeats: runs 2 and 1 on the same day (a set of two)
     assert r.noise == pytest.approx(noise_level([base, base * 0.9])[0]) and r.noise_reason.startswith("pooled")

@@ -7,25 +7,10 @@ import pytest
 
 from bullet_therapy.commands.calibrate import run_calibrate_command
 from bullet_therapy.devices.inputs.serial import Calibration, load_calibration
-from bullet_therapy.devices.inputs.serial import port as serial_port
 from bullet_therapy.errors import BadInput
-from fake_board import FakeBoard
 
-
-@pytest.fixture
-def board(tmp_path):
-    b = FakeBoard(tmp_path)
-    yield b
-    b.close()
-
-
-@pytest.fixture(autouse=True)
-def config_dir(tmp_path, monkeypatch):
-    """Never touch the user's real calibration file; see no real serial ports."""
-    cfg = tmp_path / "config"
-    monkeypatch.setenv("BULLET_THERAPY_CONFIG", str(cfg))
-    monkeypatch.setattr(serial_port, "list_ports", lambda: [])
-    return cfg
+# no real calibration file, no real serial ports (tests/conftest.py)
+pytestmark = pytest.mark.usefixtures("config_dir")
 
 
 class _Console(io.StringIO):

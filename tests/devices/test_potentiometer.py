@@ -20,23 +20,9 @@ from bullet_therapy.devices.inputs.serial import (Calibration, LineParser, Poten
                                                   load_calibration, resolve_port)
 from bullet_therapy.devices.inputs.serial import port as pm_port
 from bullet_therapy.errors import BadInput
-from fake_board import FakeBoard
 
-
-@pytest.fixture
-def board(tmp_path):
-    b = FakeBoard(tmp_path)
-    yield b
-    b.close()
-
-
-@pytest.fixture(autouse=True)
-def config_dir(tmp_path, monkeypatch):
-    """Never touch the user's real calibration file; see no real serial ports."""
-    cfg = tmp_path / "config"
-    monkeypatch.setenv("BULLET_THERAPY_CONFIG", str(cfg))
-    monkeypatch.setattr(pm_port, "list_ports", lambda: [])
-    return cfg
+# no real calibration file, no real serial ports (tests/conftest.py)
+pytestmark = pytest.mark.usefixtures("config_dir")
 
 
 def wait_for(predicate, timeout=1.0, step=0.002):

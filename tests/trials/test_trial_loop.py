@@ -1,4 +1,4 @@
-"""`session.TrialLoop` on the kinematic `FakeWorld` (tests/fake_world.py): the loop's own
+"""`trials.loop.TrialLoop` on the kinematic `FakeWorld` (tests/fake_world.py): the loop's own
 bookkeeping (begin, the samples, how it ends, a protective stop, pause and resume, the
 recorder) without PyBullet. The same loop on the real world is tested under `sim`
 (test_session, test_safety, test_trial_ending)."""
